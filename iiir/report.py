@@ -1,0 +1,115 @@
+"""The main job: run every notebook headless, then gather ``figures/SUMMARY.md``.
+
+Each notebook records the numbers it reproduces with :func:`record` (a JSON
+file per notebook in the figures folder); :func:`write_summary` puts them
+side by side with the paper's values in one page. ``python -m iiir.report``
+does both; it is what the README's main command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from .config import REPO_ROOT, figures_dir
+from .io import atomic_write, write_json
+from .plots import markdown_table
+
+NOTEBOOKS_DIR = REPO_ROOT / "notebooks"
+EXECUTED_DIR = REPO_ROOT / "build" / "executed"
+
+
+def record(notebook: str, title: str, rows: list[dict[str, Any]]) -> Path:
+    """Record a notebook's reproduced numbers for ``SUMMARY.md``.
+
+    Parameters
+    ----------
+    notebook : str
+        The notebook's name, e.g. ``"01_calibration"``; one record per notebook.
+    title : str
+        The section heading in the summary.
+    rows : list of dict
+        Each with ``quantity``, ``unit``, ``paper`` (None where the paper has
+        no value), ``reproduced`` (the paper's method on the twin) and
+        optionally ``improved`` and ``note``.
+    """
+    for row in rows:
+        missing = {"quantity", "unit", "paper", "reproduced"} - set(row)
+        if missing:
+            raise ValueError(f"summary row lacks {sorted(missing)}: {row}")
+    return write_json(
+        figures_dir() / f"{notebook}_summary.json",
+        {"notebook": notebook, "title": title, "rows": rows},
+    )
+
+
+def write_summary(folder: Path | None = None) -> Path:
+    """Assemble every ``*_summary.json`` of the folder into ``SUMMARY.md``."""
+    folder = Path(folder) if folder else figures_dir()
+    parts = [
+        "# Reproduced numbers beside the paper's\n",
+        "Written by `python -m iiir.report` from the notebooks' records; "
+        "'reproduced' is the paper's method on the digital twin, 'improved' "
+        "the better method beside it on the same simulated data.\n",
+    ]
+    for path in sorted(folder.glob("*_summary.json")):
+        data = json.loads(path.read_text())
+        parts.append(f"\n## {data['title']} (`notebooks/{data['notebook']}.ipynb`)\n\n")
+        rows = [
+            [
+                r["quantity"],
+                r["unit"],
+                r["paper"],
+                r["reproduced"],
+                r.get("improved"),
+                r.get("note"),
+            ]
+            for r in data["rows"]
+        ]
+        parts.append(
+            markdown_table(["quantity", "unit", "paper", "reproduced", "improved", "note"], rows)
+        )
+    return atomic_write(folder / "SUMMARY.md", "".join(parts))
+
+
+def run_notebook(path: Path, timeout: int = 3600) -> float:
+    """Execute one notebook headless in its folder; keep the executed copy in build/."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(path, as_version=4)
+    start = time.perf_counter()
+    NotebookClient(
+        nb,
+        timeout=timeout,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(path.parent)}},
+    ).execute()
+    EXECUTED_DIR.mkdir(parents=True, exist_ok=True)
+    nbformat.write(nb, EXECUTED_DIR / path.name)
+    return time.perf_counter() - start
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m iiir.report",
+        description="Run the notebooks headless and regenerate figures/ and figures/SUMMARY.md.",
+    )
+    parser.add_argument("notebooks", nargs="*", help="notebooks to run (default: all)")
+    args = parser.parse_args(argv)
+    paths = [Path(p) for p in args.notebooks] or sorted(NOTEBOOKS_DIR.glob("[0-9]*.ipynb"))
+    for path in paths:
+        print(f"running {path.name} ...", flush=True)
+        seconds = run_notebook(path.resolve())
+        print(f"  done in {seconds:.1f} s", flush=True)
+    summary = write_summary()
+    print(f"wrote {summary}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,38 @@
+"""The ground truth of the digital twin: where the scanner, belt and robot stand.
+
+These are the twin's true values, which the methods must recover; no method
+reads them except through simulated measurements. Frames (docs/conventions.md):
+
+- R, the robot base frame: the belt runs along +X, Z points up, the belt's
+  top surface is the plane Z = ``BELT_HEIGHT_MM``, its centre line Y = ``BELT_Y_MM``.
+- S, the scanner frame: origin at the scanner's optical centre above the
+  conveyor entrance, Z_S the viewing axis (pointing down at the belt), X_S
+  roughly along the belt, Y_S completing a right-handed frame (roughly -Y_R).
+  The mounting is a few degrees off the nominal, as a real bracket would be.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .frames import make_transform
+
+#: Conveyor speed V (mm/s) and direction in R, Section 2 of the paper.
+BELT_SPEED_MM_S = 33.8
+BELT_DIRECTION = np.array([1.0, 0.0, 0.0])
+#: Height of the belt's top surface and its centre line in R (mm).
+BELT_HEIGHT_MM = 0.0
+BELT_Y_MM = 650.0
+
+#: Scanner optical centre in R (mm): above the belt, upstream of the robot.
+SCANNER_ORIGIN_IN_ROBOT = np.array([-800.0, BELT_Y_MM, 1000.0])
+#: Nominal mounting (Z_S down, X_S along the belt) times a small misalignment.
+SCANNER_ROTATION = Rotation.from_euler("ZYX", [2.5, -0.8, 181.2], degrees=True)
+#: The true scanner-to-robot transform, the paper's R_T_S.
+TRUE_SCANNER2ROBOT = make_transform(SCANNER_ROTATION, SCANNER_ORIGIN_IN_ROBOT)
+
+#: The scanner's inspection range in S (mm): lateral box and depth interval.
+#: Depth 780-980 mm covers parts up to 220 mm tall on the belt (depth 1000 mm).
+INSPECTION_RANGE_LO_IN_SCANNER = np.array([-150.0, -120.0, 780.0])
+INSPECTION_RANGE_HI_IN_SCANNER = np.array([150.0, 120.0, 980.0])

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Create the project environment in .venv (when missing or older than the pins)
+# and make sure Open3D can import. Safe to run again: it does nothing when
+# everything is in place. Used by both README commands (make figures, make test).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PYTHON=${PYTHON:-python3}
+STAMP=.venv/.iiir-installed
+
+if [ ! -x .venv/bin/python ] || [ ! -f "$STAMP" ] \
+   || [ constraints.txt -nt "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ]; then
+  echo "setting up .venv (pinned by constraints.txt) ..."
+  [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
+  # torch first, from the pin: on these machines torch==2.13.0 is a local CPU
+  # wheel; an unpinned torch would pull a multi-GB CUDA build.
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check \
+      -c constraints.txt "torch==2.13.0"
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check \
+      -c constraints.txt -e ".[dev]"
+  touch "$STAMP"
+fi
+
+# Open3D's wheel links libusb-1.0 at import time (Debian package libusb-1.0-0).
+if ! .venv/bin/python -c "import open3d" >/dev/null 2>&1; then
+  if .venv/bin/python -c "import open3d" 2>&1 | grep -q "libusb"; then
+    if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
+      echo "installing Debian's libusb-1.0-0 for Open3D ..."
+      apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 >/dev/null
+    else
+      echo "Open3D needs libusb-1.0 (Debian/Ubuntu: sudo apt-get install libusb-1.0-0); see environment.md" >&2
+      exit 1
+    fi
+  fi
+  .venv/bin/python -c "import open3d" || { echo "Open3D cannot be imported; see environment.md" >&2; exit 1; }
+fi

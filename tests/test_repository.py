@@ -1,0 +1,70 @@
+"""The repository's own promises: clean notebooks, intact datasets, deterministic data."""
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from iiir import calibration as cal
+from iiir.config import DATASETS_DIR, REPO_ROOT
+
+NOTEBOOKS = sorted((REPO_ROOT / "notebooks").glob("*.ipynb"))
+
+
+def test_there_are_notebooks():
+    assert NOTEBOOKS, "no notebooks found"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebooks_are_committed_without_outputs(path):
+    nb = json.loads(path.read_text())
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "code":
+            assert not cell.get("outputs"), f"{path.name} has outputs"
+            assert cell.get("execution_count") is None, f"{path.name} has execution counts"
+
+
+def _checksums():
+    for line in (DATASETS_DIR / "SHA256SUMS").read_text().splitlines():
+        digest, name = line.split(maxsplit=1)
+        yield digest, name.strip()
+
+
+@pytest.mark.parametrize("digest, name", list(_checksums()), ids=lambda v: str(v)[:40])
+def test_dataset_checksums(digest, name):
+    data = (DATASETS_DIR / name).read_bytes()
+    assert hashlib.sha256(data).hexdigest() == digest, f"{name} changed; update SHA256SUMS"
+
+
+def test_bundled_calibration_data_regenerate_from_the_twin():
+    p, q = cal.read_pairs(DATASETS_DIR / "calibration" / "pairs_n100_seed0.csv")
+    p2, q2, _ = cal.CalibrationTwin().simulate(100, seed=0)
+    np.testing.assert_allclose(p, p2, atol=1e-6)
+    np.testing.assert_allclose(q, q2, atol=1e-6)
+    truth = json.loads((DATASETS_DIR / "calibration" / "truth_seed0.json").read_text())
+    np.testing.assert_allclose(truth["scanner2robot"], cal.CalibrationTwin().scanner2robot)
+
+
+def test_every_dataset_file_is_checksummed():
+    listed = {name for _, name in _checksums()}
+    on_disk = {
+        str(p.relative_to(DATASETS_DIR))
+        for p in Path(DATASETS_DIR).rglob("*")
+        if p.is_file() and p.name not in ("SHA256SUMS", "README.md")
+    }
+    assert on_disk <= listed, f"not in SHA256SUMS: {sorted(on_disk - listed)}"
+
+
+def test_ruff_is_clean():
+    import shutil
+    import subprocess
+    import sys
+
+    ruff = shutil.which("ruff") or str(Path(sys.executable).parent / "ruff")
+    if not Path(ruff).exists():
+        pytest.skip("ruff is not installed")
+    for args in (["check", "."], ["format", "--check", "."]):
+        proc = subprocess.run([ruff, *args], cwd=REPO_ROOT, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
