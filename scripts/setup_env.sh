@@ -22,8 +22,8 @@ if [ ! -x .venv/bin/python ] || [ ! -f "$STAMP" ] \
 fi
 
 # Open3D's wheel links libusb-1.0 at import time (Debian package libusb-1.0-0).
-if ! .venv/bin/python -c "import open3d" >/dev/null 2>&1; then
-  if .venv/bin/python -c "import open3d" 2>&1 | grep -q "libusb"; then
+if ! import_error=$(.venv/bin/python -c "import open3d" 2>&1); then
+  if [[ "$import_error" == *libusb* ]]; then
     if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
       echo "installing Debian's libusb-1.0-0 for Open3D ..."
       apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 >/dev/null
