@@ -36,3 +36,14 @@ TRUE_SCANNER2ROBOT = make_transform(SCANNER_ROTATION, SCANNER_ORIGIN_IN_ROBOT)
 #: Depth 780-980 mm covers parts up to 220 mm tall on the belt (depth 1000 mm).
 INSPECTION_RANGE_LO_IN_SCANNER = np.array([-150.0, -120.0, 780.0])
 INSPECTION_RANGE_HI_IN_SCANNER = np.array([150.0, 120.0, 980.0])
+
+#: Origin of the belt frame B in R at t = 0: on the belt surface below the scanner.
+BELT_ORIGIN_IN_ROBOT = np.array([SCANNER_ORIGIN_IN_ROBOT[0], BELT_Y_MM, BELT_HEIGHT_MM])
+
+
+def belt2robot(
+    t: float, speed_mm_s: float = BELT_SPEED_MM_S, direction: np.ndarray = BELT_DIRECTION
+) -> np.ndarray:
+    """The belt frame B at time t (s) in R: axes parallel to R, carried along ``direction``."""
+    d = np.asarray(direction, dtype=float)
+    return make_transform(np.eye(3), BELT_ORIGIN_IN_ROBOT + speed_mm_s * t * d / np.linalg.norm(d))

@@ -1,0 +1,272 @@
+"""The 3D scanner twin: a stereo scanner above the conveyor entrance, looking down.
+
+The posed part and the belt are ray cast with Open3D's ``RaycastingScene``
+from the scanner's optical centre on a regular grid of viewing directions, so
+a scan holds only the surfaces the scanner sees. A point is kept only if both
+cameras of the stereo pair see it (no occlusion from either end of the
+baseline), and its surface is not too steep to the ray. Each point then gets
+the scanner's noise, larger along the viewing axis and growing with depth as
+stereo triangulation does (lateral ~ z, depth ~ z^2), equal to the
+calibration noise of Table 1 at the reference depth; a few points drop out,
+a few become outliers along their ray, and the belt is removed as
+background. Every draw is seeded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import open3d as o3d
+
+from . import scene
+from .calibration import TABLE1_NOISE_MM
+from .frames import apply_transform, check_points, check_transform, invert_transform
+from .io import atomic_path, read_json, write_json
+from .parts import Part, raycasting_scene
+
+SCAN_EXTENSIONS = (".ply", ".pcd", ".xyz", ".xyzn", ".pts")
+
+
+@dataclass(frozen=True)
+class ScannerModel:
+    """Parameters of the scanner twin (mm, deg); the defaults are the bundled twin's.
+
+    Attributes
+    ----------
+    resolution_mm : lateral spacing of the ray grid at ``reference_depth_mm``
+    reference_depth_mm : depth at which ``noise_mm`` applies (mid calibration range)
+    noise_mm : per-point noise std along X_S, Y_S, Z_S at the reference depth
+    noise_depth_exponent : noise grows as (depth / reference)^k per axis
+    baseline_mm : stereo baseline along X_S; both cameras must see a point
+    max_incidence_deg : surfaces steeper than this to the ray return nothing
+    dropout : fraction of visible points lost at random
+    outlier_fraction : fraction of points displaced along their ray
+    outlier_sigma_mm : std of that displacement
+    belt_margin_sigma : points measured within this many depth-noise stds of the belt
+        surface are background (the belt plane is known to the scanner)
+    fov_tan : half field of view as tan(angle) along X_S and Y_S
+    """
+
+    scanner2robot: np.ndarray = field(default_factory=lambda: scene.TRUE_SCANNER2ROBOT.copy())
+    resolution_mm: float = 1.0
+    reference_depth_mm: float = 880.0
+    noise_mm: np.ndarray = field(default_factory=lambda: TABLE1_NOISE_MM.copy())
+    noise_depth_exponent: tuple[float, float, float] = (1.0, 1.0, 2.0)
+    baseline_mm: float = 200.0
+    max_incidence_deg: float = 80.0
+    dropout: float = 0.02
+    outlier_fraction: float = 0.005
+    outlier_sigma_mm: float = 30.0
+    belt_margin_sigma: float = 3.0
+    fov_tan: tuple[float, float] = (0.2, 0.16)
+
+    def noiseless(self) -> ScannerModel:
+        """The same scanner with no noise, dropout or outliers (for ground-truth tests)."""
+        return replace(self, noise_mm=np.zeros(3), dropout=0.0, outlier_fraction=0.0)
+
+    def noise_at(self, depth_mm: np.ndarray) -> np.ndarray:
+        """Per-point noise std (N, 3) in S at the given depths."""
+        ratio = np.asarray(depth_mm, dtype=float)[:, None] / self.reference_depth_mm
+        return self.noise_mm[None, :] * ratio ** np.asarray(self.noise_depth_exponent)[None, :]
+
+    def camera_centres(self) -> np.ndarray:
+        """The two cameras' optical centres in S (mm): the baseline along X_S."""
+        return np.array([[-self.baseline_mm / 2, 0.0, 0.0], [self.baseline_mm / 2, 0.0, 0.0]])
+
+    def ray_directions(self) -> np.ndarray:
+        """Unit viewing directions (M, 3) in S, on a grid of the given resolution."""
+        step = self.resolution_mm / self.reference_depth_mm
+        tx = np.arange(-self.fov_tan[0], self.fov_tan[0] + 1e-12, step)
+        ty = np.arange(-self.fov_tan[1], self.fov_tan[1] + 1e-12, step)
+        gx, gy = np.meshgrid(tx, ty, indexing="xy")
+        d = np.stack([gx.ravel(), gy.ravel(), np.ones(gx.size)], axis=1)
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class Scan:
+    """A scan in the scanner frame, and, for twin scans, the truth it was made from."""
+
+    points_in_scanner: np.ndarray
+    #: the scanner's camera centres in S, (K, 3): what registration's visibility needs
+    viewpoints_in_scanner: np.ndarray = field(default_factory=lambda: np.zeros((1, 3)))
+    part: str | None = None
+    model2scanner: np.ndarray | None = None  # the truth, for twin scans
+    model2belt: np.ndarray | None = None
+    placement: dict[str, Any] | None = None
+
+    def __len__(self) -> int:
+        return len(self.points_in_scanner)
+
+    def point_cloud(self) -> o3d.geometry.PointCloud:
+        return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.points_in_scanner))
+
+    def truth_dict(self) -> dict[str, Any]:
+        return {
+            "part": self.part,
+            "model2scanner": self.model2scanner,
+            "model2belt": self.model2belt,
+            "placement": self.placement,
+            "viewpoints_in_scanner": self.viewpoints_in_scanner,
+            "frame": "scanner (S), mm",
+        }
+
+    def save(self, path: str | Path) -> tuple[Path, Path | None]:
+        """Write the points (PLY/PCD/XYZ by extension) and a twin scan's ``<stem>.truth.json``."""
+        path = Path(path)
+        if path.suffix.lower() not in SCAN_EXTENSIONS:
+            raise ValueError(f"unknown scan extension {path.suffix!r}; use .ply, .pcd or .xyz")
+        with atomic_path(path) as tmp:
+            if not o3d.io.write_point_cloud(str(tmp), self.point_cloud(), write_ascii=False):
+                raise OSError(f"could not write {path}")
+        truth_path = None
+        if self.model2scanner is not None:
+            truth_path = write_json(truth_path_for(path), self.truth_dict())
+        return path, truth_path
+
+
+def truth_path_for(scan_path: str | Path) -> Path:
+    """Where the truth of a twin scan is written: ``scan.ply`` -> ``scan.truth.json``."""
+    p = Path(scan_path)
+    return p.with_name(p.stem + ".truth.json")
+
+
+def read_scan(path: str | Path) -> Scan:
+    """Read a scan (PLY, PCD or XYZ; mm, scanner frame) and its truth file if one lies beside it.
+
+    Raises ``ValueError`` for an unknown extension, an unreadable or empty file,
+    or NaN/inf coordinates.
+    """
+    p = Path(path)
+    if p.suffix.lower() not in SCAN_EXTENSIONS:
+        raise ValueError(f"scan {p}: unknown extension {p.suffix!r}; use .ply, .pcd or .xyz")
+    if not p.is_file():
+        raise ValueError(f"scan not found: {p}")
+    pcd = o3d.io.read_point_cloud(str(p), remove_nan_points=False, remove_infinite_points=False)
+    pts = np.asarray(pcd.points)
+    if len(pts) == 0:
+        raise ValueError(f"scan {p} is unreadable or holds no points")
+    check_points(pts, f"scan {p}")
+    truth = truth_path_for(p)
+    if truth.is_file():
+        t = read_json(truth, "scan truth file")
+        return Scan(
+            pts.copy(),
+            np.asarray(t.get("viewpoints_in_scanner", [[0, 0, 0]]), dtype=float).reshape(-1, 3),
+            t.get("part"),
+            check_transform(t["model2scanner"], "model2scanner")
+            if t.get("model2scanner")
+            else None,
+            np.asarray(t["model2belt"]) if t.get("model2belt") else None,
+            t.get("placement"),
+        )
+    return Scan(pts.copy())
+
+
+def belt2scanner(scanner2robot: np.ndarray | None = None) -> np.ndarray:
+    """The belt frame B at t = 0 in S (origin on the belt surface under the scanner)."""
+    s2r = scene.TRUE_SCANNER2ROBOT if scanner2robot is None else scanner2robot
+    return invert_transform(s2r) @ scene.belt2robot(0.0)
+
+
+def _belt_mesh(half_length: float = 1500.0, half_width: float = 400.0):
+    """The belt's top surface as two triangles in B (z = 0)."""
+    V = np.array(
+        [
+            [-half_length, -half_width, 0.0],
+            [half_length, -half_width, 0.0],
+            [half_length, half_width, 0.0],
+            [-half_length, half_width, 0.0],
+        ]
+    )
+    return V, np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def random_placement(part: Part, rng: np.random.Generator) -> dict[str, float]:
+    """A random resting placement under the scanner: x, y (mm, belt frame), yaw (deg), face."""
+    poses = part.stable_poses()
+    area = np.array([p.area_mm2 for p in poses])
+    return {
+        "x_mm": float(rng.uniform(-60.0, 60.0)),
+        "y_mm": float(rng.uniform(-50.0, 50.0)),
+        "yaw_deg": float(rng.uniform(*part.yaw_range_deg)),
+        "stable_index": int(rng.choice(len(poses), p=area / area.sum())),
+    }
+
+
+def scan_part(
+    part: Part,
+    seed: int = 0,
+    placement: dict[str, float] | None = None,
+    scanner: ScannerModel | None = None,
+) -> Scan:
+    """Scan a part resting on the belt under the scanner.
+
+    Parameters
+    ----------
+    part : the part to scan
+    seed : seeds the placement (when not given) and every noise draw
+    placement : ``x_mm``, ``y_mm``, ``yaw_deg`` and ``stable_index``; random when None
+        (missing keys are drawn at random)
+    scanner : the scanner twin's parameters (default: the bundled twin)
+
+    Returns
+    -------
+    Scan with the measured points in S and the true ``model2scanner``.
+    """
+    scanner = scanner or ScannerModel()
+    rng = np.random.default_rng(seed)
+    drawn = random_placement(part, rng)
+    placement = {**drawn, **(placement or {})}
+    model2belt = part.model2belt(
+        placement["x_mm"], placement["y_mm"], placement["yaw_deg"], int(placement["stable_index"])
+    )
+    b2s = belt2scanner(scanner.scanner2robot)
+    model2scanner = b2s @ model2belt
+    part_in_s = (apply_transform(model2scanner, part.vertices), part.triangles)
+    belt_v, belt_f = _belt_mesh()
+    rc = raycasting_scene(part_in_s, (apply_transform(b2s, belt_v), belt_f))
+
+    dirs = scanner.ray_directions()
+    rays = np.hstack([np.zeros_like(dirs), dirs]).astype(np.float32)
+    hit = rc.cast_rays(o3d.core.Tensor(rays))
+    t = hit["t_hit"].numpy()
+    ok = np.isfinite(t)
+    dirs, t = dirs[ok], t[ok].astype(float)
+    normals = hit["primitive_normals"].numpy()[ok].astype(float)
+    points = dirs * t[:, None]
+
+    # too steep to the ray: a stereo pair finds no texture correspondence there
+    cos_inc = np.abs(np.einsum("ij,ij->i", normals, dirs))
+    keep = cos_inc >= np.cos(np.radians(scanner.max_incidence_deg))
+    # both cameras of the pair must see the point
+    for centre in scanner.camera_centres():
+        to_point = points - centre
+        dist = np.linalg.norm(to_point, axis=1)
+        r = np.hstack([np.broadcast_to(centre, points.shape), to_point / dist[:, None]])
+        t2 = rc.cast_rays(o3d.core.Tensor(r.astype(np.float32)))["t_hit"].numpy()
+        keep &= t2 >= dist - 0.05 * np.maximum(1.0, dist / 1000.0)
+    keep &= rng.random(len(points)) >= scanner.dropout
+    points, dirs = points[keep], dirs[keep]
+
+    points = points + rng.normal(size=points.shape) * scanner.noise_at(points[:, 2])
+    outliers = rng.random(len(points)) < scanner.outlier_fraction
+    points[outliers] += dirs[outliers] * rng.normal(
+        0.0, scanner.outlier_sigma_mm, (outliers.sum(), 1)
+    )
+
+    # background subtraction: the belt plane is known to the scanner
+    height = apply_transform(invert_transform(b2s), points)[:, 2]
+    sigma_belt = scanner.noise_at(np.array([b2s[2, 3]]))[0, 2]
+    points = points[height > scanner.belt_margin_sigma * sigma_belt]
+    return Scan(
+        points,
+        scanner.camera_centres(),
+        part.name,
+        model2scanner,
+        model2belt,
+        placement,
+    )
