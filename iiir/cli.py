@@ -66,6 +66,118 @@ def _cmd_simulate_calibration(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------- parts, scans, poses
+
+
+def _parse_vector(text: str, name: str, n: int = 3) -> np.ndarray:
+    try:
+        v = np.array([float(x) for x in text.split(",")])
+    except ValueError:
+        raise InputError(f"{name} must be {n} comma-separated numbers, got {text!r}") from None
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise InputError(f"{name} must be {n} comma-separated finite numbers, got {text!r}")
+    return v
+
+
+def _parse_viewpoints(text: str) -> np.ndarray:
+    """``X,Y,Z`` or ``X,Y,Z;X,Y,Z``: the scanner's optical centre(s) in the scan frame (mm)."""
+    return np.array([_parse_vector(v, "--viewpoint") for v in text.split(";") if v.strip()])
+
+
+def _cmd_parts(args: argparse.Namespace) -> int:
+    from .parts import list_parts, load_part
+
+    parts = [load_part(name) for name in list_parts()]
+    if args.json:
+        rows = [
+            {
+                "name": p.name,
+                "description": p.description,
+                "mesh": str(p.mesh_path),
+                "target_mm": p.target_in_model,
+                "normal": p.normal_in_model,
+                "standoff_mm": p.standoff_mm,
+                "rest": p.rest,
+                "yaw_deg": list(p.yaw_range_deg),
+            }
+            for p in parts
+        ]
+        sys.stdout.write(dumps_json(rows))
+    else:
+        width = max(len(p.name) for p in parts)
+        for p in parts:
+            sys.stdout.write(f"{p.name:{width}s}  {p.description}\n")
+    return EXIT_OK
+
+
+def _cmd_scan(args: argparse.Namespace) -> int:
+    from .parts import load_part
+    from .scanner import SCAN_EXTENSIONS, scan_part
+
+    if not args.out.lower().endswith(SCAN_EXTENSIONS):
+        raise InputError(f"--out must end in one of {', '.join(SCAN_EXTENSIONS)}, got {args.out}")
+    part = load_part(args.part)
+    placement = {}
+    for key, value in (("x_mm", args.x), ("y_mm", args.y), ("yaw_deg", args.yaw)):
+        if value is not None:
+            if not np.isfinite(value):
+                raise InputError(f"--{key.split('_')[0]} must be finite")
+            placement[key] = value
+    scan = scan_part(part, seed=args.seed, placement=placement)
+    path, truth = scan.save(args.out)
+    sys.stdout.write(
+        dumps_json(
+            {
+                "scan": str(path),
+                "truth": str(truth),
+                "points": len(scan),
+                "part": part.name,
+                "placement": scan.placement,
+                "model2scanner": scan.model2scanner,
+            }
+        )
+    )
+    return EXIT_OK
+
+
+def _cmd_register(args: argparse.Namespace) -> int:
+    from .calibration import Calibration
+    from .registration import load_model, register
+    from .scanner import ScannerModel, belt2scanner, read_scan
+
+    if not (np.isfinite(args.voxel) and args.voxel > 0):
+        raise InputError(f"--voxel must be a positive number of mm, got {args.voxel}")
+    model = load_model(args.model)
+    scan = read_scan(args.scan)
+    if args.viewpoint:
+        viewpoints = _parse_viewpoints(args.viewpoint)
+    else:
+        viewpoints = ScannerModel().camera_centres()
+    if args.noise is None:
+        noise = ScannerModel().depth_noise(scan.points_in_scanner)
+    elif args.noise == 0:
+        noise = None
+    elif np.isfinite(args.noise) and args.noise > 0:
+        noise = args.noise
+    else:
+        raise InputError(f"--noise must be a positive number of mm (or 0), got {args.noise}")
+    b2s = None
+    if args.calibration:
+        b2s = belt2scanner(Calibration.load(args.calibration).scanner2robot)
+    result = register(
+        model,
+        scan.points_in_scanner,
+        args.method,
+        voxel_size=args.voxel,
+        seed=args.seed,
+        belt2scanner=b2s,
+        viewpoint=viewpoints,
+        noise_mm=noise,
+    )
+    _emit(result.to_dict(), args.out)
+    return EXIT_OK if result.status == "ok" else EXIT_NOT_OK
+
+
 # --------------------------------------------------------------------------- wiring
 
 
@@ -116,6 +228,63 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="PAIRS.csv", required=True)
     p.add_argument("--truth", metavar="FILE.json", help="write the true transform here")
     p.set_defaults(func=_cmd_simulate_calibration)
+
+    p = sub.add_parser("parts", help="list the part library", description="List the parts.")
+    p.add_argument("--json", action="store_true", help="print the parts' specs as JSON")
+    p.set_defaults(func=_cmd_parts)
+
+    p = sub.add_parser(
+        "scan",
+        help="scan a part of the library with the scanner twin",
+        description="Place a part on the belt under the scanner twin (at random, or as given) "
+        "and write its scan (PLY, PCD or XYZ; scanner frame, mm) and, beside it, "
+        "<stem>.truth.json with the true model2scanner.",
+    )
+    p.add_argument("part", metavar="PART", help="a part name (see `iiir parts`)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the placement and the noise")
+    p.add_argument("--x", type=float, help="x of the centre of mass on the belt (mm)")
+    p.add_argument("--y", type=float, help="y of the centre of mass on the belt (mm)")
+    p.add_argument("--yaw", type=float, help="turn about the vertical (deg)")
+    p.add_argument("--out", required=True, metavar="SCAN.ply")
+    p.set_defaults(func=_cmd_scan)
+
+    p = sub.add_parser(
+        "register",
+        help="find the part's pose in a scan (Section 3, Eq. 7)",
+        description="Register MODEL (a part name, a mesh or a point cloud; mm) to SCAN (PLY, "
+        "PCD or XYZ; scanner frame, mm) and print JSON with status, model2scanner, fitness, "
+        "inlier_rmse_mm and candidates. Exit status 0: ok; 1: failed or ambiguous; 2: bad input.",
+    )
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("scan", metavar="SCAN")
+    p.add_argument(
+        "--method",
+        choices=("prior", "fast", "paper"),
+        default="prior",
+        help="prior: belt prior (default); fast: FPFH + FGR; paper: FPFH + RANSAC + ICP",
+    )
+    p.add_argument("--voxel", type=float, default=4.0, help="coarse voxel size (mm, default 4)")
+    p.add_argument("--seed", type=int, default=0, help="seeds RANSAC / FGR")
+    p.add_argument(
+        "--viewpoint",
+        metavar="X,Y,Z[;X,Y,Z]",
+        help="the scanner's camera centre(s) in the scan frame (mm); default: the twin's "
+        "stereo pair",
+    )
+    p.add_argument(
+        "--noise",
+        type=float,
+        metavar="MM",
+        help="the scanner's per-point depth noise std (mm); default: the twin scanner's at the "
+        "scan's depth; 0: unknown, estimate it from the scan",
+    )
+    p.add_argument(
+        "--calibration",
+        metavar="CAL.json",
+        help="scanner2robot for the belt prior (default: the twin's true mounting)",
+    )
+    p.add_argument("--out", metavar="FILE.json", help="also write the JSON here")
+    p.set_defaults(func=_cmd_register)
     return parser
 
 

@@ -59,7 +59,12 @@ ICP_DISTANCE_FACTOR = 0.4  # Open3D tutorial's refinement distance
 RANSAC_ITERATIONS, RANSAC_CONFIDENCE = 100_000, 0.999
 #: Status thresholds: share of scan points explained (fitness), share of the
 #: model surface the scanner should see that the scan covers (coverage).
-MIN_FITNESS, MIN_COVERAGE = 0.7, 0.7
+MIN_FITNESS, MIN_COVERAGE = 0.8, 0.9
+#: The belt prior's tolerances: a pose rests on the belt when its lowest point is within
+#: this height of the belt (mm) and its resting face within this tilt of level (deg).
+BELT_HEIGHT_TOL_MM, BELT_TILT_TOL_DEG = 5.0, 3.0
+#: With the scanner's noise known, residuals above this multiple of it fail the fit.
+MAX_NOISE_RATIO = 1.5
 #: A second pose is as good as the best when its likelihood ratio is below this.
 AMBIGUITY_LR = 100.0
 #: Poses whose model points differ by less than this RMS (mm) are the same pose.
@@ -638,13 +643,15 @@ def verify(
     viewpoint: np.ndarray | None = None,
     keep: np.ndarray | None = None,
     max_points: int = 2500,
+    noise_mm: float | None = None,
 ) -> tuple[list[Candidate], float]:
     """Score pose hypotheses against the scan: candidates (distinct, best first) and the noise.
 
     Every pose is scored by the truncated two-way mean squared residual: scan
     points to the model surface, and model samples the scanner should see at
-    that pose to the scan, each truncated at a gate of 3 noise stds. The noise
-    std is estimated (robustly) at the hypothesis that fits best. The
+    that pose to the scan, each truncated at a gate of 3 noise stds: the
+    scanner's ``noise_mm`` when known, else the noise estimated (robustly) at
+    the hypothesis that fits best. The estimate is returned either way. The
     likelihood ratio of a candidate against the best is N (cost - best) / sigma^2.
     Near-duplicate poses are merged (the better kept), except the pose ``keep``
     (identity), which always stays in the list as its own candidate.
@@ -653,7 +660,7 @@ def verify(
     tree = cKDTree(scan_points)
     res = [(T, *_score(model, scan_points, tree, T, viewpoint)) for T in poses]
     sigma = max(min(1.4826 * float(np.median(d)) for _, d, _ in res), 0.02)
-    gate = 3.0 * sigma
+    gate = 3.0 * (sigma if noise_mm is None else noise_mm)
     scored = []
     for T, d, e in res:
         model_side = np.mean(np.minimum(e, gate) ** 2) if len(e) else gate**2
@@ -726,15 +733,26 @@ def pose_std(
 
 
 def decide(
-    candidates: list[Candidate], std: dict[str, float], own: Candidate | None = None
+    candidates: list[Candidate],
+    std: dict[str, float],
+    own: Candidate | None = None,
+    sigma: float | None = None,
+    noise_mm: float | None = None,
 ) -> tuple[str, str]:
     """The status rules: failed, ambiguous or ok (see the module docstring).
 
     ``own`` is the method's own pose when it differs from the best candidate
-    (the paper's pipeline is graded, never replaced, by verification).
+    (the paper's pipeline is graded, never replaced, by verification). With
+    the scanner's ``noise_mm`` known, residuals more than ``MAX_NOISE_RATIO``
+    times larger (``sigma``) mean the model does not match the scan.
     """
     best = candidates[0]
     own = own or best
+    if noise_mm is not None and sigma is not None and sigma > MAX_NOISE_RATIO * noise_mm:
+        return "failed", (
+            f"residuals of {sigma:.2f} mm are {sigma / noise_mm:.1f} times the scanner's "
+            f"noise ({noise_mm:.2f} mm): the model does not match the scan"
+        )
     if own.fitness < MIN_FITNESS:
         return "failed", f"only {own.fitness:.0%} of the scan lies on the model"
     if own.coverage < MIN_COVERAGE:
@@ -830,6 +848,7 @@ def register(
     seed: int = 0,
     belt2scanner: np.ndarray | None = None,
     viewpoint: np.ndarray | None = None,
+    noise_mm: float | None = None,
 ) -> RegistrationResult:
     """Find ``model2scanner`` (T_ICP) for a scan (in S, mm) and grade it.
 
@@ -843,6 +862,9 @@ def register(
     belt2scanner : the belt frame in S, for ``prior`` (default: the twin's)
     viewpoint : the scanner's optical centre in the scan's frame (default origin), or the
         (K, 3) centres of its cameras: a surface counts as visible when all of them see it
+    noise_mm : the scanner's per-point depth noise (std, mm) where the part lies, when
+        known: it sets the verification's gate and fails fits whose residuals exceed
+        it by ``MAX_NOISE_RATIO``. Unknown (None), it is estimated from the scan
     """
     if method not in METHODS:
         raise ValueError(
@@ -869,7 +891,27 @@ def register(
             own_pose, first = None, _fgr(model, clean_scan(pts, voxel_size), voxel_size, seed)
         base = refine_icp(model, pts, first, voxel_size, (1.0,), 15)
         hypotheses = [base] + [base @ R for R in principal_turns(model)]
-    candidates, sigma = _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose)
+    if noise_mm is not None and not (np.isfinite(noise_mm) and noise_mm > 0):
+        raise ValueError(f"noise_mm must be a positive number, got {noise_mm}")
+    candidates, sigma = _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose, noise_mm)
+    if method == "prior":
+        resting = [c for c in candidates if rests_on_belt(model, c.model2scanner, belt2scanner)]
+        if not resting:
+            c = candidates[0]
+            return RegistrationResult(
+                "failed",
+                c.model2scanner,
+                c.fitness,
+                c.inlier_rmse_mm,
+                c.coverage,
+                candidates,
+                method,
+                "no pose that explains the scan rests on the belt",
+                sigma,
+                {},
+                time.perf_counter() - start,
+            )
+        candidates = resting
     own = None
     if own_pose is not None:
         # the paper's pose is graded, never replaced: its own refinements are not rivals
@@ -881,7 +923,7 @@ def register(
         ]
     chosen = own or candidates[0]
     std = pose_std(model, pts, chosen.model2scanner, viewpoint)
-    status, reason = decide(candidates, std, own)
+    status, reason = decide(candidates, std, own, sigma, noise_mm)
     shown = [chosen] + [c for c in candidates if c is not chosen]
     if status == "ok":
         shown = shown[:1]
@@ -900,7 +942,18 @@ def register(
     )
 
 
-def _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose=None):
+def rests_on_belt(model: Model, model2scanner: np.ndarray, belt2scanner: np.ndarray) -> bool:
+    """Whether a pose puts the part on the belt: one of its stable faces level and down
+    (within ``BELT_TILT_TOL_DEG``) and its lowest point on the belt (``BELT_HEIGHT_TOL_MM``)."""
+    model2belt = invert_transform(belt2scanner) @ model2scanner
+    pts = model.mesh[0] if model.mesh is not None else model.points
+    if abs(float(np.min(apply_transform(model2belt, pts)[:, 2]))) > BELT_HEIGHT_TOL_MM:
+        return False
+    down = model2belt[:3, :3] @ np.array([p.face_normal_in_model for p in model.stable_poses()]).T
+    return bool(np.max(-down[2]) > np.cos(np.radians(BELT_TILT_TOL_DEG)))
+
+
+def _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose=None, noise_mm=None):
     """Align every hypothesis coarsely, score them, refine the contenders finely, score again.
 
     Contenders are the hypotheses within three times the ambiguity margin of the
@@ -913,12 +966,12 @@ def _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose=None):
         ]
     else:
         coarse = [refine_icp(model, pts, T, voxel_size, (1.0,), 15) for T in hypotheses]
-    cands, _ = verify(model, pts, coarse, viewpoint, max_points=1000)
+    cands, _ = verify(model, pts, coarse, viewpoint, max_points=1000, noise_mm=noise_mm)
     contenders = [c.model2scanner for c in cands if c.likelihood_ratio < 3 * AMBIGUITY_LR][:3]
     rest = [c.model2scanner for c in cands if c.likelihood_ratio >= 3 * AMBIGUITY_LR]
     fine = [refine(model, pts, T, voxel_size, viewpoint) for T in contenders]
     poses = fine + rest + ([own_pose] if own_pose is not None else [])
-    return verify(model, pts, poses, viewpoint, keep=own_pose)
+    return verify(model, pts, poses, viewpoint, keep=own_pose, noise_mm=noise_mm)
 
 
 def pose_errors(

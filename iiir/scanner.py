@@ -72,6 +72,11 @@ class ScannerModel:
         ratio = np.asarray(depth_mm, dtype=float)[:, None] / self.reference_depth_mm
         return self.noise_mm[None, :] * ratio ** np.asarray(self.noise_depth_exponent)[None, :]
 
+    def depth_noise(self, points_in_scanner: np.ndarray) -> float:
+        """The per-point depth noise std (mm) at the median depth of these points."""
+        depth = float(np.median(np.asarray(points_in_scanner)[:, 2]))
+        return float(self.noise_at(np.array([depth]))[0, 2])
+
     def camera_centres(self) -> np.ndarray:
         """The two cameras' optical centres in S (mm): the baseline along X_S."""
         return np.array([[-self.baseline_mm / 2, 0.0, 0.0], [self.baseline_mm / 2, 0.0, 0.0]])
