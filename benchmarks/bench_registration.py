@@ -75,7 +75,8 @@ def main() -> None:
         ok_iiir = np.mean([success(r[4]) and r[5] == "ok" for r in sub])
         statuses = ",".join(sorted({r[5] for r in sub}))
         print(
-            f"{name:14s} {med['ref']:8.1f} {med['iiir']:8.1f}   {ref_rot:7.2f} deg {ref_tgt:6.2f} mm"
+            f"{name:14s} {med['ref']:8.1f} {med['iiir']:8.1f}   "
+            f"{ref_rot:7.2f} deg {ref_tgt:6.2f} mm"
             f"   {rot:5.2f} deg {tgt:5.2f} mm   success {ok_ref:.0%} / {ok_iiir:.0%} ({statuses})"
         )
     asym = [r for r in rows if r[0] not in SYMMETRIC]

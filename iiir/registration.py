@@ -656,21 +656,23 @@ def verify(
     Near-duplicate poses are merged (the better kept), except the pose ``keep``
     (identity), which always stays in the list as its own candidate.
     """
+    tree = cKDTree(scan_points)  # the whole scan, for coverage
+    spacing = float(np.median(tree.query(_subsample(scan_points, 500, 1), k=2)[0][:, 1]))
     scan_points = _subsample(scan_points, max_points)
-    tree = cKDTree(scan_points)
     res = [(T, *_score(model, scan_points, tree, T, viewpoint)) for T in poses]
     sigma = max(min(1.4826 * float(np.median(d)) for _, d, _ in res), 0.02)
     gate = 3.0 * (sigma if noise_mm is None else noise_mm)
+    cover = gate + 2.0 * spacing  # a covered sample has a scan point within the noise and spacing
     scored = []
     for T, d, e in res:
-        model_side = np.mean(np.minimum(e, gate) ** 2) if len(e) else gate**2
+        model_side = np.mean(np.minimum(e, cover) ** 2) if len(e) else cover**2
         inl = d < gate
         scored.append(
             Candidate(
                 T,
                 float(inl.mean()),
                 float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf"),
-                float(np.mean(e < gate)) if len(e) else 0.0,
+                float(np.mean(e < cover)) if len(e) else 0.0,
                 float(np.mean(np.minimum(d, gate) ** 2) + model_side),
             )
         )

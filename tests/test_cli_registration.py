@@ -1,0 +1,110 @@
+"""End-to-end tests of ``iiir parts``, ``iiir scan`` and ``iiir register``."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from iiir.cli import main
+from iiir.parts import load_part
+from iiir.registration import Model, pose_errors
+
+
+def run(argv):
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def test_parts_lists_the_library(capsys):
+    assert run(["parts"]) == 0
+    out = capsys.readouterr().out
+    assert "plate" in out and "box" in out
+    assert run(["parts", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {r["name"] for r in rows} >= {"plate", "box"}
+
+
+@pytest.fixture(scope="module")
+def plate_scan(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scan") / "plate.ply"
+    assert run(["scan", "plate", "--seed", "7", "--x", "10", "--y", "-5", "--out", str(path)]) == 0
+    return path
+
+
+def test_scan_writes_points_and_truth(plate_scan):
+    truth = json.loads(plate_scan.with_name("plate.truth.json").read_text())
+    assert truth["part"] == "plate" and np.array(truth["model2scanner"]).shape == (4, 4)
+    assert truth["placement"]["x_mm"] == 10.0 and truth["placement"]["y_mm"] == -5.0
+
+
+def test_register_ok_exits_0_and_writes_the_documented_json(plate_scan, tmp_path, capsys):
+    capsys.readouterr()
+    out = tmp_path / "reg.json"
+    assert run(["register", "plate", str(plate_scan), "--seed", "1", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert json.loads(capsys.readouterr().out) == result
+    for key in ("status", "model2scanner", "fitness", "inlier_rmse_mm", "candidates"):
+        assert key in result
+    assert result["status"] == "ok"
+    truth = json.loads(plate_scan.with_name("plate.truth.json").read_text())
+    model = Model.from_part(load_part("plate"))
+    e = pose_errors(np.array(result["model2scanner"]), np.array(truth["model2scanner"]), model)
+    assert e["rotation_deg"] < 0.6 and e["translation_mm"] < 0.6
+
+
+def test_register_the_wrong_part_exits_1_with_json(plate_scan, tmp_path):
+    out = tmp_path / "reg.json"
+    assert run(["register", "housing", str(plate_scan), "--out", str(out)]) == 1
+    assert json.loads(out.read_text())["status"] == "failed"
+
+
+def test_register_a_mesh_file_as_model(plate_scan, tmp_path):
+    from iiir.parts import PARTS_DIR
+
+    out = tmp_path / "reg.json"
+    code = run(
+        ["register", str(PARTS_DIR / "plate" / "plate.ply"), str(plate_scan), "--out", str(out)]
+    )
+    assert code in (0, 1) and json.loads(out.read_text())["status"] in ("ok", "ambiguous", "failed")
+
+
+@pytest.mark.parametrize(
+    "model, scan_text, suffix, extra, message",
+    [
+        ("plate", None, ".ply", [], "not found"),
+        ("plate", "1 2 3\n", ".txt", [], "unknown extension"),
+        ("plate", "", ".xyz", [], "no points"),
+        ("plate", "1 2 3\nnan 1 1\n", ".xyz", [], "NaN"),
+        ("nosuchpart", "1 2 3\n", ".xyz", [], "unknown part"),
+        ("plate", "1 2 3\n", ".xyz", ["--voxel", "-1"], "voxel"),
+        ("plate", "1 2 3\n", ".xyz", ["--viewpoint", "1,2"], "viewpoint"),
+    ],
+)
+def test_register_bad_input_exits_2(tmp_path, capsys, model, scan_text, suffix, extra, message):
+    scan = tmp_path / f"scan{suffix}"
+    if scan_text is not None:
+        scan.write_text(scan_text)
+    out = tmp_path / "reg.json"
+    assert run(["register", model, str(scan), "--out", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_scan_bad_input_exits_2(tmp_path, capsys):
+    assert run(["scan", "plate", "--out", str(tmp_path / "s.txt")]) == 2
+    assert run(["scan", "nosuch", "--out", str(tmp_path / "s.ply")]) == 2
+    err = capsys.readouterr().err
+    assert "unknown part" in err and "Traceback" not in err
+
+
+def test_console_script_help():
+    for cmd in ("parts", "scan", "register"):
+        proc = subprocess.run(
+            [sys.executable, "-m", "iiir.cli", cmd, "--help"], capture_output=True, text=True
+        )
+        assert proc.returncode == 0 and "usage" in proc.stdout

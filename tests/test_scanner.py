@@ -1,0 +1,74 @@
+"""The scanner twin: it sees what is visible, with the noise it claims, and saves what it saw."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from iiir.frames import apply_transform, invert_transform
+from iiir.parts import load_part
+from iiir.scanner import ScannerModel, read_scan, scan_part
+
+
+@pytest.fixture(scope="module")
+def box():
+    return load_part("box")
+
+
+def test_noiseless_scan_lies_on_the_visible_top(box):
+    scan = scan_part(
+        box,
+        seed=0,
+        placement={"x_mm": 0, "y_mm": 0, "yaw_deg": 0},
+        scanner=dataclasses.replace(ScannerModel().noiseless(), belt_margin_sigma=0),
+    )
+    in_model = apply_transform(invert_transform(scan.model2scanner), scan.points_in_scanner)
+    on_part = in_model[:, 2] > 1.0  # the belt itself is kept when there is no noise margin
+    # seen from above, only the top face (z = 40 in M) of the box is visible
+    np.testing.assert_allclose(in_model[on_part, 2], 40.0, atol=1e-3)
+    assert np.all(np.abs(in_model[on_part, 0]) <= 50 + 1e-3)
+
+
+def test_depth_noise_matches_the_model(box):
+    """Residual std of the top face along Z_S against the model's noise at that depth:
+    N ~ 5000 points, so the sample std is within 4 / sqrt(2N) ~ 4 % of the truth."""
+    scanner = dataclasses.replace(ScannerModel(), outlier_fraction=0.0)
+    scan = scan_part(box, seed=3, placement={"x_mm": 0, "y_mm": 0, "yaw_deg": 0}, scanner=scanner)
+    in_model = apply_transform(invert_transform(scan.model2scanner), scan.points_in_scanner)
+    top = np.abs(in_model[:, 2] - 40.0) < 10.0
+    expected = scanner.noise_at(scan.points_in_scanner[top, 2])[:, 2]
+    ratio = np.std(in_model[top, 2]) / np.sqrt(np.mean(expected**2))
+    assert abs(ratio - 1.0) < 4 / np.sqrt(2 * top.sum())
+
+
+def test_same_seed_same_scan_and_placement_is_honoured(box):
+    a = scan_part(box, seed=5)
+    b = scan_part(box, seed=5)
+    np.testing.assert_array_equal(a.points_in_scanner, b.points_in_scanner)
+    c = scan_part(box, seed=5, placement={"x_mm": 10.0, "y_mm": -20.0, "yaw_deg": 30.0})
+    assert c.placement["x_mm"] == 10.0 and c.placement["yaw_deg"] == 30.0
+
+
+def test_save_and_read_round_trip(tmp_path, box):
+    scan = scan_part(box, seed=1)
+    for ext in (".ply", ".pcd", ".xyz"):
+        path, truth = scan.save(tmp_path / f"scan{ext}")
+        back = read_scan(path)
+        np.testing.assert_allclose(back.points_in_scanner, scan.points_in_scanner, atol=1e-4)
+        np.testing.assert_allclose(back.model2scanner, scan.model2scanner)
+        np.testing.assert_allclose(back.viewpoints_in_scanner, scan.viewpoints_in_scanner)
+
+
+def test_bad_scan_files(tmp_path):
+    with pytest.raises(ValueError, match="unknown extension"):
+        read_scan(tmp_path / "scan.txt")
+    with pytest.raises(ValueError, match="not found"):
+        read_scan(tmp_path / "scan.ply")
+    empty = tmp_path / "empty.xyz"
+    empty.write_text("")
+    with pytest.raises(ValueError, match="no points"):
+        read_scan(empty)
+    nan = tmp_path / "nan.xyz"
+    nan.write_text("1 2 3\nnan 2 3\n")
+    with pytest.raises(ValueError, match="NaN"):
+        read_scan(nan)
