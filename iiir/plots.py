@@ -59,3 +59,29 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> s
 def save_table(name: str, header: Sequence[str], rows: Sequence[Sequence[object]]) -> Path:
     """Write a table as ``figures/<name>.md`` and return the path."""
     return atomic_write(figures_dir() / f"{name}.md", markdown_table(header, rows))
+
+
+def plot_mesh(ax, vertices, triangles, color="0.75", alpha=0.6, edgecolor="0.4") -> None:
+    """Draw a triangle mesh on a 3D axis (equal aspect)."""
+    import numpy as np
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    V = np.asarray(vertices)
+    poly = Poly3DCollection(V[np.asarray(triangles)], facecolor=color, alpha=alpha)
+    poly.set_edgecolor(edgecolor)
+    poly.set_linewidth(0.2)
+    ax.add_collection3d(poly)
+    set_equal_3d(ax, V)
+
+
+def set_equal_3d(ax, points) -> None:
+    """Equal scaling on a 3D axis around the given points."""
+    import numpy as np
+
+    P = np.asarray(points)
+    centre = (P.max(axis=0) + P.min(axis=0)) / 2
+    half = (P.max(axis=0) - P.min(axis=0)).max() / 2
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))

@@ -69,6 +69,9 @@ MAX_NOISE_RATIO = 1.5
 AMBIGUITY_LR = 100.0
 #: Poses whose model points differ by less than this RMS (mm) are the same pose.
 DISTINCT_POSE_MM = 3.0
+#: A method's own pose counts as its refinement's only within this (mm); farther, a
+#: clearly better refinement grades it ``failed`` (right basin, too imprecise).
+SAME_POSE_MM = 1.0
 #: The scan pins the pose down when the predicted std stays below these.
 MAX_POSE_STD_MM, MAX_POSE_STD_DEG = 1.0, 1.0
 MAX_INCIDENCE_DEG = 80.0
@@ -613,17 +616,23 @@ def pose_distance(model: Model, a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(diff**2, axis=1))))
 
 
-def principal_turns(model: Model) -> list[np.ndarray]:
-    """Turns by 90, 180 and 270 degrees about the model's principal axes through its centroid.
+def principal_turns(model: Model, angles=(90.0, 180.0, 270.0, -20.0, -10.0, 10.0, 20.0)):
+    """Turns about the model's axes (a CAD model's own, else its principal axes) through
+    its centroid.
 
-    Composed with a pose, these are the poses a (near-)symmetric part is most
-    easily confused with; verification refines and scores each.
+    Composed with a pose, the quarter and half turns are the poses a
+    (near-)symmetric part is most easily confused with; the small ones probe
+    the neighbouring basins a local refinement may have missed. Verification
+    refines and scores each.
     """
     c = model.centroid
-    _, _, axes = np.linalg.svd(model.coverage_samples(4.0)[0] - c, full_matrices=False)
+    if model.mesh is not None:
+        axes = np.eye(3)  # a CAD model's own axes: its symmetries are (nearly) about them
+    else:
+        _, _, axes = np.linalg.svd(model.coverage_samples(4.0)[0] - c, full_matrices=False)
     turns = []
     for axis in axes:
-        for angle in (90.0, 180.0, 270.0):
+        for angle in angles:
             R = Rotation.from_rotvec(np.radians(angle) * axis).as_matrix()
             turns.append(make_transform(R, c - R @ c))
     return turns
@@ -642,7 +651,7 @@ def verify(
     poses: list[np.ndarray],
     viewpoint: np.ndarray | None = None,
     keep: np.ndarray | None = None,
-    max_points: int = 2500,
+    max_points: int = 10000,
     noise_mm: float | None = None,
 ) -> tuple[list[Candidate], float]:
     """Score pose hypotheses against the scan: candidates (distinct, best first) and the noise.
@@ -891,11 +900,20 @@ def register(
             first = own_pose
         else:
             own_pose, first = None, _fgr(model, clean_scan(pts, voxel_size), voxel_size, seed)
-        base = refine_icp(model, pts, first, voxel_size, (1.0,), 15)
-        hypotheses = [base] + [base @ R for R in principal_turns(model)]
+        # the probes turn the refined pose: a refinement may settle on a (near-)symmetric
+        # twin of the truth that the method's raw answer was not
+        base = refine(
+            model, pts, refine_icp(model, pts, first, voxel_size, (1.0,), 15), voxel_size, viewpoint
+        )
+        hypotheses = [base, *_turned(model, pts, base, voxel_size)]
     if noise_mm is not None and not (np.isfinite(noise_mm) and noise_mm > 0):
         raise ValueError(f"noise_mm must be a positive number, got {noise_mm}")
     candidates, sigma = _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose, noise_mm)
+    if method != "prior" and candidates[0].model2scanner is not base:
+        # a probe won: probe around the winner too, once
+        best = candidates[0].model2scanner
+        again = [c.model2scanner for c in candidates[:4]] + _turned(model, pts, best, voxel_size)
+        candidates, sigma = _settle(model, pts, again, voxel_size, viewpoint, own_pose, noise_mm)
     if method == "prior":
         resting = [c for c in candidates if rests_on_belt(model, c.model2scanner, belt2scanner)]
         if not resting:
@@ -921,7 +939,7 @@ def register(
         candidates = [
             c
             for c in candidates
-            if c is own or pose_distance(model, c.model2scanner, own_pose) > DISTINCT_POSE_MM
+            if c is own or pose_distance(model, c.model2scanner, own_pose) > SAME_POSE_MM
         ]
     chosen = own or candidates[0]
     std = pose_std(model, pts, chosen.model2scanner, viewpoint)
@@ -944,6 +962,14 @@ def register(
     )
 
 
+def _turned(model, pts, T, voxel_size):
+    """The principal turns of pose T, each aligned by a coarse ICP on a sparse scan."""
+    sparse = _subsample(np.asarray(to_cloud(pts).voxel_down_sample(voxel_size).points), 300)
+    return [
+        refine_icp(model, sparse, T @ R, voxel_size, (1.0,), 15) for R in principal_turns(model)
+    ]
+
+
 def rests_on_belt(model: Model, model2scanner: np.ndarray, belt2scanner: np.ndarray) -> bool:
     """Whether a pose puts the part on the belt: one of its stable faces level and down
     (within ``BELT_TILT_TOL_DEG``) and its lowest point on the belt (``BELT_HEIGHT_TOL_MM``)."""
@@ -958,8 +984,9 @@ def rests_on_belt(model: Model, model2scanner: np.ndarray, belt2scanner: np.ndar
 def _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose=None, noise_mm=None):
     """Align every hypothesis coarsely, score them, refine the contenders finely, score again.
 
-    Contenders are the hypotheses within three times the ambiguity margin of the
-    best; ``own_pose`` (a method's own answer) is kept as it is, to be graded.
+    Contenders are the three best hypotheses and any within three times the
+    ambiguity margin of the best (four at most); ``own_pose`` (a method's own
+    answer) is kept as it is, to be graded.
     """
     if model.mesh is not None:
         coarse = [
@@ -969,8 +996,9 @@ def _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose=None, noise_
     else:
         coarse = [refine_icp(model, pts, T, voxel_size, (1.0,), 15) for T in hypotheses]
     cands, _ = verify(model, pts, coarse, viewpoint, max_points=1000, noise_mm=noise_mm)
-    contenders = [c.model2scanner for c in cands if c.likelihood_ratio < 3 * AMBIGUITY_LR][:3]
-    rest = [c.model2scanner for c in cands if c.likelihood_ratio >= 3 * AMBIGUITY_LR]
+    close = [i for i, c in enumerate(cands) if i < 3 or c.likelihood_ratio < 3 * AMBIGUITY_LR]
+    contenders = [cands[i].model2scanner for i in close[:4]]
+    rest = [c.model2scanner for i, c in enumerate(cands) if i not in close[:4]]
     fine = [refine(model, pts, T, voxel_size, viewpoint) for T in contenders]
     poses = fine + rest + ([own_pose] if own_pose is not None else [])
     return verify(model, pts, poses, viewpoint, keep=own_pose, noise_mm=noise_mm)
