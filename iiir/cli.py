@@ -178,6 +178,50 @@ def _cmd_register(args: argparse.Namespace) -> int:
     return EXIT_OK if result.status == "ok" else EXIT_NOT_OK
 
 
+def _cmd_robots(args: argparse.Namespace) -> int:
+    from .robot import Robot, list_robots
+
+    rows = []
+    for name in list_robots():
+        r = Robot(name)
+        rows.append(
+            {
+                "name": name,
+                "joints": r.joint_names,
+                "lower_rad": r.lower,
+                "upper_rad": r.upper,
+                "max_velocity_rad_s": r.velocity_limits,
+            }
+        )
+    if args.json:
+        sys.stdout.write(dumps_json(rows))
+    else:
+        for row in rows:
+            sys.stdout.write(f"{row['name']}  ({len(row['joints'])} joints)\n")
+    return EXIT_OK
+
+
+def _cmd_ik(args: argparse.Namespace) -> int:
+    from .io import read_json
+    from .robot import Robot
+
+    robot = Robot(args.robot)
+    data = read_json(args.poses, "poses file")
+    if not isinstance(data, dict) or "poses" not in data:
+        raise InputError(f"poses file {args.poses} needs a 'poses' list of 4x4 transforms")
+    frame = data.get("frame", "flange")
+    if frame not in ("flange", "camera"):
+        raise InputError(f"'frame' must be 'flange' or 'camera', got {frame!r}")
+    try:
+        poses = np.asarray(data["poses"], dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("'poses' must be a list of 4x4 numeric matrices") from None
+    result = robot.ik_trajectory(poses, frame)
+    out = {"robot": robot.name, "frame": frame, **result.to_dict()}
+    _emit(out, args.out)
+    return EXIT_OK if bool(np.all(result.success)) else EXIT_NOT_OK
+
+
 # --------------------------------------------------------------------------- wiring
 
 
@@ -285,6 +329,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", metavar="FILE.json", help="also write the JSON here")
     p.set_defaults(func=_cmd_register)
+
+    p = sub.add_parser("robots", help="list the robots", description="List the 6R robots.")
+    p.add_argument("--json", action="store_true", help="print joints and limits as JSON")
+    p.set_defaults(func=_cmd_robots)
+
+    p = sub.add_parser(
+        "ik",
+        help="inverse kinematics of a pose trajectory",
+        description='Solve IK for POSES.json, {"frame": "flange" | "camera", "poses": [4x4, ...]} '
+        "(robot frame, mm; flange = the arm's ROS-Industrial tool0), as one trajectory "
+        "(warm-started, one configuration branch). Prints JSON with joints (rad), success, "
+        "position_error_mm and orientation_error_rad per pose. Exit status 0: all poses solved; "
+        "1: some could not be; 2: bad input.",
+    )
+    p.add_argument("poses", metavar="POSES.json")
+    p.add_argument("--robot", default="abb_irb2400", help="robot name (see `iiir robots`)")
+    p.add_argument("--out", metavar="FILE.json", help="also write the JSON here")
+    p.set_defaults(func=_cmd_ik)
     return parser
 
 

@@ -21,7 +21,9 @@ reference.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,6 +64,31 @@ class IKResult:
         }
 
 
+@contextlib.contextmanager
+def torch_threads(n: int = 1) -> Iterator[None]:
+    """Run torch on ``n`` threads inside the block (then restore).
+
+    The kinematics works on small tensors, where torch's intra-op threads cost
+    more than they bring: a batch of 600 Jacobians takes 5.6 ms on one thread
+    and up to 300 ms on two threads of a busy 2-core machine.
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _single_threaded(method):
+    @functools.wraps(method)
+    def wrapper(*args, **kwargs):
+        with torch_threads(1):
+            return method(*args, **kwargs)
+
+    return wrapper
+
+
 def list_robots() -> list[str]:
     return list(ROBOTS)
 
@@ -74,8 +101,14 @@ def _check_poses(poses, name: str = "poses") -> np.ndarray:
         raise ValueError(f"{name} must be 4x4 transforms, shape (N, 4, 4), got {P.shape}")
     if len(P) == 0:
         raise ValueError(f"{name} is empty")
-    for k, T in enumerate(P):
-        check_transform(T, f"{name}[{k}]", rigid=True)
+    finite = np.all(np.isfinite(P), axis=(1, 2))
+    bottom = np.all(np.abs(P[:, 3] - [0.0, 0.0, 0.0, 1.0]) < 1e-9, axis=1)
+    R = P[:, :3, :3]
+    ortho = np.all(np.abs(np.transpose(R, (0, 2, 1)) @ R - np.eye(3)) < 1e-6, axis=(1, 2))
+    good = finite & bottom & ortho & (np.linalg.det(R) > 0)
+    if not good.all():
+        k = int(np.flatnonzero(~good)[0])
+        check_transform(P[k], f"{name}[{k}]", rigid=True)  # raises, naming the problem
     return P
 
 
@@ -128,12 +161,14 @@ class Robot:
         q = torch.as_tensor(np.asarray(q, dtype=float), dtype=torch.float64)
         return q.reshape(-1, self.dof)
 
+    @_single_threaded
     def fk(self, q, frame: str = "flange") -> np.ndarray:
         """Poses (N, 4, 4, mm) of the flange (``tool0``) or the camera for joints (N, 6) rad."""
         T = self.chain.forward_kinematics(self._tensor(q)).get_matrix().numpy().copy()
         T[:, :3, 3] *= M_TO_MM
         return T @ self.camera2flange if frame == "camera" else T
 
+    @_single_threaded
     def jacobian(self, q, frame: str = "flange") -> np.ndarray:
         """Geometric Jacobians (N, 6, 6) in R: rows 0-2 linear (mm/rad), 3-5 angular (rad/rad),
         at the flange's or the camera's origin."""
@@ -162,28 +197,48 @@ class Robot:
             raise ValueError(f"frame must be 'flange' or 'camera', got {frame!r}")
         return P @ self.flange2camera if frame == "camera" else P
 
-    def _newton(self, q: np.ndarray, targets: np.ndarray, iterations: int = 30) -> np.ndarray:
-        """Damped Gauss-Newton on all poses at once; returns the joints (N, 6)."""
+    def _newton(
+        self,
+        q: np.ndarray,
+        targets: np.ndarray,
+        iterations: int = 40,
+        converged: list | None = None,
+    ) -> np.ndarray:
+        """Damped Gauss-Newton (Levenberg-Marquardt) on all poses at once; returns the joints.
+
+        Each iteration is one batched pytorch-kinematics Jacobian; steps are
+        projected onto the joint limits; a pose stops once its residual is
+        below a thousandth of the success tolerances. When ``converged`` is a
+        list, the per-pose convergence mask is appended to it.
+        """
         q = q.copy()
         tgt_p = targets[:, :3, 3] / M_TO_MM
         tgt_R = targets[:, :3, :3]
+        active = np.ones(len(q), bool)
         for _ in range(iterations):
-            J, T = self.chain.jacobian(torch.as_tensor(q), ret_eef_pose=True)
+            J, T = self.chain.jacobian(torch.as_tensor(q[active]), ret_eef_pose=True)
             J, T = J.numpy(), T.numpy()
-            e = np.empty((len(q), 6))
-            e[:, :3] = tgt_p - T[:, :3, 3]
-            e[:, 3:] = Rotation.from_matrix(
-                tgt_R @ np.transpose(T[:, :3, :3], (0, 2, 1))
-            ).as_rotvec()
-            err = np.linalg.norm(e, axis=1)
-            active = err > 1e-12
-            if not active.any():
+            e = np.empty((len(J), 6))
+            e[:, :3] = tgt_p[active] - T[:, :3, 3]
+            R_err = tgt_R[active] @ np.transpose(T[:, :3, :3], (0, 2, 1))
+            e[:, 3:] = Rotation.from_matrix(R_err).as_rotvec()
+            done = (np.linalg.norm(e[:, :3], axis=1) < 1e-3 * POSITION_TOL_MM / M_TO_MM) & (
+                np.linalg.norm(e[:, 3:], axis=1) < 1e-3 * ORIENTATION_TOL_RAD
+            )
+            idx = np.flatnonzero(active)
+            active[idx[done]] = False
+            keep = ~done
+            if not keep.any():
                 break
-            Ja = J[active]
+            Ja, ea = J[keep], e[keep]
+            err = np.linalg.norm(ea, axis=1)
             JJt = Ja @ np.transpose(Ja, (0, 2, 1))
-            lam = (1e-3 * err[active] ** 2)[:, None, None] * np.eye(6)  # Levenberg-Marquardt
-            step = np.transpose(Ja, (0, 2, 1)) @ np.linalg.solve(JJt + lam, e[active][:, :, None])
-            q[active] += step[:, :, 0]
+            lam = (1e-3 * err**2)[:, None, None] * np.eye(6)
+            step = np.transpose(Ja, (0, 2, 1)) @ np.linalg.solve(JJt + lam, ea[:, :, None])
+            # projected steps: the joints stay within their limits
+            q[idx[keep]] = np.clip(q[idx[keep]] + step[:, :, 0], self.lower, self.upper)
+        if converged is not None:
+            converged.append(~active)
         return q
 
     def _wrap(self, q: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -205,42 +260,65 @@ class Robot:
         ok = (pos <= POSITION_TOL_MM) & (rot <= ORIENTATION_TOL_RAD) & inside
         return IKResult(q, ok, pos, rot, inside)
 
+    @_single_threaded
     def ik(
         self, poses, frame: str = "flange", q0=None, restarts: int = 16, seed: int = 0
     ) -> IKResult:
-        """IK of independent poses: Gauss-Newton from ``q0`` (N, 6) or, where that fails, from
-        seeded random restarts within the limits; the solution nearest ``q0`` (or the limits'
-        middle) among the successful ones is kept."""
+        """IK of independent poses.
+
+        Gauss-Newton from ``q0`` (N, 6; default the middle of the joint ranges
+        with the base joint aimed at the target); where that fails, from
+        ``restarts`` seeded random configurations within the limits, all in one
+        batch, keeping per pose the successful one nearest ``q0``.
+        """
         targets = self._flange_targets(poses, frame)
         n = len(targets)
-        home = (self.lower + self.upper) / 2
-        start = np.broadcast_to(home if q0 is None else np.asarray(q0, float), (n, self.dof))
-        q = self._newton(np.array(start), targets)
-        res = self._result(self._wrap(q, start), targets)
+        if q0 is None:
+            # the middle of the joint ranges, with the base joint turned toward the target
+            start = np.tile((self.lower + self.upper) / 2, (n, 1))
+            aim = np.arctan2(targets[:, 1, 3], targets[:, 0, 3])
+            start[:, 0] = np.clip(aim, self.lower[0], self.upper[0])
+        else:
+            start = np.broadcast_to(np.asarray(q0, float), (n, self.dof)).copy()
+        res = self._result(self._wrap(self._newton(start.copy(), targets), start), targets)
+        todo = np.flatnonzero(~res.success)
+        if len(todo) == 0 or restarts == 0:
+            return res
         rng = np.random.default_rng(seed)
-        for _ in range(restarts):
-            todo = ~res.success
-            if not todo.any():
-                break
-            guess = rng.uniform(self.lower, self.upper, (int(todo.sum()), self.dof))
-            q_new = self._wrap(self._newton(guess, targets[todo]), start[todo])
-            new = self._result(q_new, targets[todo])
-            q = res.joints.copy()
-            q[np.flatnonzero(todo)[new.success]] = q_new[new.success]
-            res = self._result(q, targets)
-        return res
+        m = len(todo)
+        guesses = rng.uniform(self.lower, self.upper, (m * restarts, self.dof))
+        flat_targets = np.repeat(targets[todo], restarts, axis=0)
+        ref = np.repeat(start[todo], restarts, axis=0)
+        q = self._wrap(self._newton(guesses, flat_targets), ref)
+        ok = self._result(q, flat_targets).success.reshape(m, restarts)
+        dist = np.linalg.norm(q.reshape(m, restarts, self.dof) - start[todo][:, None], axis=2)
+        dist[~ok] = np.inf
+        joints = res.joints.copy()
+        found = ok.any(axis=1)
+        pick = np.argmin(dist, axis=1)
+        joints[todo[found]] = q.reshape(m, restarts, self.dof)[np.flatnonzero(found), pick[found]]
+        return self._result(joints, targets)
 
+    @_single_threaded
     def ik_trajectory(
-        self, poses, frame: str = "flange", q_start=None, keyframe_step: int = 16
+        self,
+        poses,
+        frame: str = "flange",
+        q_start=None,
+        max_joint_step: float = 0.25,
+        stride: int = 50,
     ) -> IKResult:
         """IK for a whole trajectory in one call, on one configuration branch.
 
-        Keyframes every ``keyframe_step`` poses are solved in sequence, each
-        warm-started from the one before (the first from ``q_start`` or a
-        multi-start solve that prefers the arm's mid-range); the poses between
-        keyframes start from the interpolated keyframe solutions and are
-        solved together. Any pose whose solution jumps from its neighbour's
-        (a branch flip) is solved again from its neighbour's.
+        The first pose is solved from ``q_start`` (or by a multi-start solve
+        that prefers the arm's mid-range); every ``stride``-th pose then starts
+        from that solution and all of them are solved together, batched; then
+        every pose starts from the interpolated solutions of those, again all
+        together. Any pose that failed,
+        or whose solution jumps by more than ``max_joint_step`` (rad) from its
+        neighbour's (a branch flip), is solved again from its neighbour's
+        solution, in order along the trajectory, so the whole trajectory stays
+        on the first pose's branch.
         """
         targets = self._flange_targets(poses, frame)
         n = len(targets)
@@ -249,25 +327,41 @@ class Robot:
             q_prev = first.joints[0]
         else:
             q_prev = np.asarray(q_start, dtype=float).reshape(self.dof)
-        keys = np.unique(np.r_[np.arange(0, n, keyframe_step), n - 1])
-        q_keys = np.empty((len(keys), self.dof))
-        for i, k in enumerate(keys):
-            q_k = self._newton(q_prev[None], targets[k : k + 1])[0]
-            q_k = self._wrap(q_k[None], q_prev[None])[0]
-            q_keys[i] = q_k
-            if self._result(q_k[None], targets[k : k + 1]).success[0]:
-                q_prev = q_k
-        # interpolate between keyframes and solve all poses together
+        # coarse to fine: every ``stride``-th pose from the first one's solution, all at
+        # once (along a smooth following path the damped steps stay on that branch), then
+        # every pose from the interpolated coarse solutions, all at once
+        keys = np.unique(np.r_[np.arange(0, n, stride), n - 1])
+        q_keys = self._newton(np.broadcast_to(q_prev, (len(keys), self.dof)).copy(), targets[keys])
+        q_keys = self._wrap(q_keys, q_prev[None])
         idx = np.arange(n)
         q0 = np.stack([np.interp(idx, keys, q_keys[:, j]) for j in range(self.dof)], axis=1)
-        q = self._wrap(self._newton(q0, targets), q0)
-        # repair branch jumps sequentially from the neighbour
-        res = self._result(q, targets)
-        for i in range(1, n):
-            if np.max(np.abs(q[i] - q[i - 1])) > 0.25 or not res.success[i]:
-                qi = self._newton(q[i - 1][None], targets[i : i + 1])[0]
-                q[i] = self._wrap(qi[None], q[i - 1][None])[0]
-        return self._result(q, targets)
+        conv: list = []
+        q = self._wrap(self._newton(q0, targets, converged=conv), q0)
+        converged = conv[0] & self.within_limits(q)
+        # where a pose failed or jumped from its neighbour (a branch flip), solve it again
+        # from its neighbour's solution, walking along the trajectory
+        jumps = np.r_[False, np.max(np.abs(np.diff(q, axis=0)), axis=1) > max_joint_step]
+        solved = converged.copy()
+        for i in np.flatnonzero(jumps | ~converged):
+            before = np.flatnonzero(solved[:i])
+            if len(before) == 0:
+                continue
+            ref = q[before[-1]]  # the last solved neighbour, not an unsolved one
+            qi = self._wrap(self._newton(ref[None], targets[i : i + 1]), ref[None])[0]
+            ok = self._result(qi[None], targets[i : i + 1]).success[0]
+            if ok and np.max(np.abs(qi - ref)) <= max_joint_step * (i - before[-1]):
+                q[i], solved[i] = qi, True
+            else:
+                solved[i] = False
+        final = self._result(q, targets)
+        # a pose left on another branch is not a solution of this trajectory
+        return IKResult(
+            q,
+            final.success & solved,
+            final.position_error_mm,
+            final.orientation_error_rad,
+            final.within_limits,
+        )
 
     # ----------------------------------------------------------------- closed form
 
@@ -344,3 +438,151 @@ class Robot:
                     q[~valid] = np.nan
                     out[:, 4 * b1 + 2 * b2 + b3] = q
         return out
+
+    # ----------------------------------------------------------------- motion limits
+
+    def joint_rates(self, q, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Joint velocities (rad/s) and accelerations (rad/s^2) along a trajectory sampled
+        every ``dt`` seconds (central differences, one-sided at the ends)."""
+        q = np.asarray(q, dtype=float).reshape(-1, self.dof)
+        if len(q) < 3:
+            raise ValueError("joint rates need at least 3 samples")
+        v = np.gradient(q, dt, axis=0)
+        return v, np.gradient(v, dt, axis=0)
+
+    def check_rates(self, q, dt: float) -> dict[str, object]:
+        """Peak joint speed and acceleration against the robot's limits (ratios <= 1 pass)."""
+        v, a = self.joint_rates(q, dt)
+        speed = np.abs(v).max(axis=0) / self.velocity_limits
+        out: dict[str, object] = {
+            "peak_speed_rad_s": np.abs(v).max(axis=0),
+            "speed_ratio": speed,
+            "speed_ok": bool(np.all(speed <= 1.0)),
+            "peak_acceleration_rad_s2": np.abs(a).max(axis=0),
+        }
+        if self.acceleration_limits is not None:
+            acc = np.abs(a).max(axis=0) / self.acceleration_limits
+            out["acceleration_ratio"] = acc
+            out["acceleration_ok"] = bool(np.all(acc <= 1.0))
+        return out
+
+    def following_joint_speeds(
+        self, q, velocity_mm_s: np.ndarray, frame: str = "camera"
+    ) -> np.ndarray:
+        """Joint speeds (N, 6, rad/s) that move the camera (or flange) at a constant linear
+        velocity (mm/s, in R) without turning: qdot = J^-1 [v; 0]."""
+        J = self.jacobian(q, frame)
+        twist = np.concatenate([np.asarray(velocity_mm_s, dtype=float), np.zeros(3)])
+        return np.linalg.solve(J, np.broadcast_to(twist, (len(J), 6))[:, :, None])[:, :, 0]
+
+    def reachable_interval(
+        self,
+        template,
+        x_mm: np.ndarray,
+        frame: str = "camera",
+        velocity_mm_s: np.ndarray | None = None,
+        q_start=None,
+    ) -> dict[str, object]:
+        """The x-range the robot reaches for poses that differ from ``template`` only by x.
+
+        This turns the paper's working range [P_x,min, P_x,max] into a property of
+        the robot. The poses at ``x_mm`` (increasing) are solved as one trajectory
+        on one branch, both ways from a reachable seed (the pose nearest the
+        middle that a multi-start IK solves); the interval is the contiguous run
+        around the seed solved within the joint limits and, when
+        ``velocity_mm_s`` is given, with the joint speeds that following at that
+        velocity needs within the robot's limits.
+
+        Returns a dict with ``x_min``, ``x_max`` (mm, NaN when nothing is
+        reachable), per-x ``reachable``, ``speed_ok``, ``joints`` and
+        ``speed_ratio`` (the largest joint speed over its limit).
+        """
+        x = np.asarray(x_mm, dtype=float)
+        if x.ndim != 1 or len(x) < 2 or np.any(np.diff(x) <= 0):
+            raise ValueError("x_mm must be an increasing 1-D grid of at least 2 values")
+        T = check_transform(template, "template", rigid=True)
+        poses = np.repeat(T[None], len(x), axis=0)
+        poses[:, 0, 3] = x
+        n = len(x)
+        order = np.argsort(np.abs(np.arange(n) - n // 2))
+        probe = order[: min(n, 9)]
+        first = self.ik(poses[probe], frame, q0=q_start)
+        out = {
+            "x_mm": x,
+            "reachable": np.zeros(n, bool),
+            "speed_ok": np.zeros(n, bool),
+            "joints": np.full((n, self.dof), np.nan),
+            "speed_ratio": np.full(n, np.nan),
+            "x_min": float("nan"),
+            "x_max": float("nan"),
+        }
+        if not first.success.any():
+            return out
+        seed_idx = int(probe[np.flatnonzero(first.success)[0]])
+        q_seed = first.joints[np.flatnonzero(first.success)[0]]
+        up = self.ik_trajectory(poses[seed_idx:], frame, q_start=q_seed)
+        down = self.ik_trajectory(poses[: seed_idx + 1][::-1], frame, q_start=q_seed)
+        q = np.concatenate([down.joints[::-1][:-1], up.joints])
+        ok = np.concatenate([down.success[::-1][:-1], up.success])
+        out["joints"], out["reachable"] = q, ok
+        good = ok.copy()
+        if velocity_mm_s is not None:
+            ratio = np.full(n, np.inf)
+            if ok.any():
+                qd = self.following_joint_speeds(q[ok], velocity_mm_s, frame)
+                ratio[ok] = np.max(np.abs(qd) / self.velocity_limits, axis=1)
+            out["speed_ratio"] = ratio
+            out["speed_ok"] = ratio <= 1.0
+            good &= out["speed_ok"]
+        if good[seed_idx]:
+            lo = seed_idx
+            while lo > 0 and good[lo - 1]:
+                lo -= 1
+            hi = seed_idx
+            while hi < n - 1 and good[hi + 1]:
+                hi += 1
+            out["x_min"], out["x_max"] = float(x[lo]), float(x[hi])
+        return out
+
+    # ----------------------------------------------------------------- sensitivity
+
+    @_single_threaded
+    def offset_sensitivity(self, q, frame: str = "camera") -> np.ndarray:
+        """d(pose)/d(joint origin translations) by autograd through pytorch-kinematics.
+
+        Returns (N, 6, 3 * J): rows the camera (or flange) position (mm) and
+        orientation (rotation vector, rad); columns the x, y, z translation of
+        each moving joint's origin from its parent (mm), in the URDF's order.
+        This is how errors in the robot's link lengths move the camera.
+        """
+        qt = self._tensor(q)
+        frames = [
+            i for i, f in enumerate(self.chain._serial_frames) if f.joint.joint_type != "fixed"
+        ]
+        base = self.chain._static_offsets
+        idx = self.chain.get_frame_indices(*[self.chain._serial_frames[i].name for i in frames])
+        delta = torch.zeros(len(idx), 3, dtype=torch.float64, requires_grad=True)
+        tool = torch.as_tensor(
+            self.camera2flange if frame == "camera" else np.eye(4), dtype=torch.float64
+        )
+        tool = tool.clone()
+        tool[:3, 3] /= M_TO_MM
+
+        def pose_vector(d):
+            offsets = base.clone()
+            offsets[idx, :3, 3] = offsets[idx, :3, 3] + d / M_TO_MM
+            self.chain._static_offsets = offsets
+            try:
+                T = self.chain.forward_kinematics_tensor(qt)[self.chain._serial_eef_frame_idx]
+            finally:
+                self.chain._static_offsets = base
+            T = T @ tool
+            R0 = T.detach()[:, :3, :3]
+            # small rotation relative to the unperturbed pose: vee(R0^T R - R^T R0) / 2 in R
+            S = (R0.transpose(1, 2) @ T[:, :3, :3] - T[:, :3, :3].transpose(1, 2) @ R0) / 2
+            w_local = torch.stack([S[:, 2, 1], S[:, 0, 2], S[:, 1, 0]], dim=1)
+            w = (R0 @ w_local[:, :, None])[:, :, 0]
+            return torch.cat([T[:, :3, 3] * M_TO_MM, w], dim=1)  # (N, 6)
+
+        Jd = torch.autograd.functional.jacobian(pose_vector, delta)  # (N, 6, J, 3)
+        return Jd.reshape(len(qt), 6, -1).numpy()
