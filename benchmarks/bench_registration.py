@@ -85,8 +85,14 @@ def main() -> None:
         f"{np.mean([success(r[3]) for r in asym]):.0%}, iiir "
         f"{np.mean([success(r[4]) and r[5] == 'ok' for r in asym]):.0%}"
     )
-    wrong_ok = sum(1 for r in rows if r[5] == "ok" and not success(r[4]))
-    print(f"iiir poses reported ok but wrong: {wrong_ok} of {len(rows)}")
+    wrong_ok = sum(
+        1 for r in rows if r[5] == "ok" and (r[4]["rotation_deg"] > 5 or r[4]["target_mm"] > 5)
+    )
+    imprecise = sum(1 for r in rows if r[5] == "ok" and not success(r[4])) - wrong_ok
+    print(
+        f"iiir poses reported ok but wrong (beyond 5 deg or 5 mm): {wrong_ok} of {len(rows)}; "
+        f"ok but less precise than 2 deg / 2 mm: {imprecise}"
+    )
     plate = [r for r in rows if r[0] == "plate"]
     print(
         f"plate median error: reference {np.median([r[3]['target_mm'] for r in plate]):.3f} mm "

@@ -222,6 +222,57 @@ def _cmd_ik(args: argparse.Namespace) -> int:
     return EXIT_OK if bool(np.all(result.success)) else EXIT_NOT_OK
 
 
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from .calibration import Calibration
+    from .parts import load_part
+    from .pipeline import PLAN_DT_S, WORKING_RANGE_X_MM, plan_inspection
+    from .robot import Robot
+    from .scanner import read_scan
+
+    if bool(args.part) == bool(args.model):
+        raise InputError("give exactly one of --part NAME or --model MESH")
+    if args.model:
+        from pathlib import Path
+
+        path = Path(args.model)
+        spec = path if path.suffix == ".json" or path.is_dir() else path.with_name("part.json")
+        if not spec.exists():
+            raise InputError(
+                f"--model {args.model}: no part.json beside it; a plan needs the part's target"
+            )
+        part = load_part(spec)
+    else:
+        part = load_part(args.part)
+    scan = read_scan(args.scan)
+    cal = Calibration.load(args.calibration)
+    direction = _parse_vector(args.direction, "--direction") if args.direction else (1.0, 0.0, 0.0)
+    if np.linalg.norm(direction) == 0:
+        raise InputError("--direction must not be zero")
+    x_range = WORKING_RANGE_X_MM
+    if args.x_range:
+        x_range = tuple(_parse_vector(args.x_range, "--x-range", 2))
+        if not x_range[0] < x_range[1]:
+            raise InputError(f"--x-range must be XMIN,XMAX with XMIN < XMAX, got {args.x_range}")
+    if not (np.isfinite(args.speed) and args.speed > 0):
+        raise InputError(f"--speed must be a positive number of mm/s, got {args.speed}")
+    dt = PLAN_DT_S if args.dt is None else args.dt
+    if not (np.isfinite(dt) and dt > 0):
+        raise InputError(f"--dt must be a positive number of seconds, got {dt}")
+    plan = plan_inspection(
+        part,
+        scan.points_in_scanner,
+        cal.scanner2robot,
+        Robot(args.robot),
+        speed_mm_s=args.speed,
+        direction=direction,
+        x_range_mm=x_range,
+        dt_s=dt,
+        normal=args.normal,
+    )
+    _emit(plan.to_dict(), args.out)
+    return EXIT_OK if plan.ok else EXIT_NOT_OK
+
+
 # --------------------------------------------------------------------------- wiring
 
 
@@ -347,6 +398,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", default="abb_irb2400", help="robot name (see `iiir robots`)")
     p.add_argument("--out", metavar="FILE.json", help="also write the JSON here")
     p.set_defaults(func=_cmd_ik)
+
+    p = sub.add_parser(
+        "plan",
+        help="plan the inspection of a scanned part (Section 3: Eqs. 6-11)",
+        description="Register the part in the scan, find its target and normal, place the "
+        "camera at P'_c = P'_t + d n'_t (Eq. 8) in the robot frame through the calibration, and "
+        "compute the paper's time window (Eqs. 9-11) for the box --x-range and, beside it, the "
+        "window the robot allows. Prints JSON with status, target_in_robot, normal_in_robot, "
+        "camera_in_robot, t1, t2, speed_mm_s, direction, poses and robot_window. Exit status 0: "
+        "ok; 1: no inspection possible (status says why); 2: bad input.",
+    )
+    p.add_argument("--part", metavar="NAME", help="a part of the library")
+    p.add_argument("--model", metavar="MESH", help="a part's mesh with its part.json beside it")
+    p.add_argument("--scan", required=True, metavar="SCAN", help="the scan (PLY, PCD, XYZ; S, mm)")
+    p.add_argument("--calibration", required=True, metavar="CAL.json", help="scanner2robot")
+    p.add_argument("--speed", type=float, default=33.8, metavar="MM_S", help="belt speed (33.8)")
+    p.add_argument("--direction", metavar="X,Y,Z", help="belt direction in R (default +X)")
+    p.add_argument(
+        "--x-range",
+        metavar="XMIN,XMAX",
+        help="working range of the camera's X in R (mm), the paper's P_x,min, P_x,max "
+        "(default -300,300)",
+    )
+    p.add_argument("--dt", type=float, metavar="S", help="step between poses (s, default 0.1)")
+    p.add_argument(
+        "--normal",
+        choices=("lsa", "weighted", "model"),
+        default="lsa",
+        help="the normal: the paper's LSA plane fit (default), noise-weighted, or "
+        "the model's carried by the registration",
+    )
+    p.add_argument("--robot", default="abb_irb2400", help="robot name (see `iiir robots`)")
+    p.add_argument("--out", metavar="FILE.json", help="also write the JSON here")
+    p.set_defaults(func=_cmd_plan)
     return parser
 
 

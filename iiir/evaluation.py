@@ -12,8 +12,11 @@ from .parts import Part
 from .registration import Model, pose_errors, register
 from .scanner import ScannerModel, scan_part
 
-#: A registration is a success when its pose is within these of the truth (at the target).
+#: A registration is a success when its status is ok and its pose within these of the truth
+#: (rotation, and position of the carried target).
 SUCCESS_DEG, SUCCESS_MM = 2.0, 2.0
+#: A pose this far from the truth is a different pose (a wrong one), not an imprecise one.
+WRONG_DEG, WRONG_MM = 5.0, 5.0
 
 
 def is_success(row: dict[str, Any]) -> bool:
@@ -70,13 +73,19 @@ def registration_trials(
             )
     for row in rows:
         row["success"] = is_success(row)
-        row["wrong_ok"] = row["status"] == "ok" and not row["success"]
+        row["wrong_ok"] = row["status"] == "ok" and is_wrong(row)
     return rows
 
 
+def is_wrong(row: dict[str, Any]) -> bool:
+    """The pose is a different one: beyond ``WRONG_DEG`` or ``WRONG_MM`` of the truth."""
+    return row["rotation_deg"] > WRONG_DEG or row["target_mm"] > WRONG_MM
+
+
 def summarise(rows: list[dict[str, Any]], by: Sequence[str] = ("part", "method")) -> list[dict]:
-    """Per group: number of trials, success rate, wrong poses reported ok, share of each
-    status, and median / 90th-percentile errors and median time."""
+    """Per group: number of trials, success rate, wrong poses reported ok (beyond 5 deg or
+    5 mm), ok poses less precise than the success bounds, share of each status, and median /
+    90th-percentile errors and median time."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault(tuple(r[k] for k in by), []).append(r)
@@ -90,6 +99,9 @@ def summarise(rows: list[dict[str, Any]], by: Sequence[str] = ("part", "method")
                 "n": len(rs),
                 "success": float(np.mean([r["success"] for r in rs])),
                 "wrong_ok": int(sum(r["wrong_ok"] for r in rs)),
+                "imprecise_ok": int(
+                    sum(r["status"] == "ok" and not r["success"] and not r["wrong_ok"] for r in rs)
+                ),
                 "ok": float(np.mean([r["status"] == "ok" for r in rs])),
                 "ambiguous": float(np.mean([r["status"] == "ambiguous" for r in rs])),
                 "failed": float(np.mean([r["status"] == "failed" for r in rs])),

@@ -66,7 +66,7 @@ BELT_HEIGHT_TOL_MM, BELT_TILT_TOL_DEG = 5.0, 3.0
 #: With the scanner's noise known, residuals above this multiple of it fail the fit.
 MAX_NOISE_RATIO = 1.5
 #: A second pose is as good as the best when its likelihood ratio is below this.
-AMBIGUITY_LR = 100.0
+AMBIGUITY_LR = 200.0
 #: Poses whose model points differ by less than this RMS (mm) are the same pose.
 DISTINCT_POSE_MM = 3.0
 #: A method's own pose counts as its refinement's only within this (mm); farther, a
@@ -256,9 +256,8 @@ def preprocess(
 
 def clean_scan(points: np.ndarray, voxel_size: float) -> np.ndarray:
     """Drop isolated points (outliers, belt clutter): fewer than 6 neighbours within 2 voxels."""
-    pcd = to_cloud(points)
-    _, idx = pcd.remove_radius_outlier(nb_points=6, radius=2.0 * voxel_size)
-    return points[np.asarray(idx, dtype=int)]
+    dist, _ = cKDTree(points).query(points, k=7)  # the point itself and six neighbours
+    return points[dist[:, -1] <= 2.0 * voxel_size]
 
 
 def paper_pipeline(
@@ -886,6 +885,9 @@ def register(
     pts = check_points(scan_points, "scan", min_count=10)
     viewpoint = _views(viewpoint)
     start = time.perf_counter()
+    pts = clean_scan(pts, voxel_size)
+    if len(pts) < 10:
+        raise ValueError("the scan holds fewer than 10 points after removing isolated outliers")
     if method == "prior":
         if belt2scanner is None:
             from .scanner import belt2scanner as twin_belt2scanner
@@ -899,7 +901,7 @@ def register(
             own_pose = paper_pipeline(model, pts, voxel_size, seed)
             first = own_pose
         else:
-            own_pose, first = None, _fgr(model, clean_scan(pts, voxel_size), voxel_size, seed)
+            own_pose, first = None, _fgr(model, pts, voxel_size, seed)
         # the probes turn the refined pose: a refinement may settle on a (near-)symmetric
         # twin of the truth that the method's raw answer was not
         base = refine(

@@ -208,7 +208,7 @@ class Robot:
 
         Each iteration is one batched pytorch-kinematics Jacobian; steps are
         projected onto the joint limits; a pose stops once its residual is
-        below a thousandth of the success tolerances. When ``converged`` is a
+        below a hundredth of the success tolerances. When ``converged`` is a
         list, the per-pose convergence mask is appended to it.
         """
         q = q.copy()
@@ -222,8 +222,8 @@ class Robot:
             e[:, :3] = tgt_p[active] - T[:, :3, 3]
             R_err = tgt_R[active] @ np.transpose(T[:, :3, :3], (0, 2, 1))
             e[:, 3:] = Rotation.from_matrix(R_err).as_rotvec()
-            done = (np.linalg.norm(e[:, :3], axis=1) < 1e-3 * POSITION_TOL_MM / M_TO_MM) & (
-                np.linalg.norm(e[:, 3:], axis=1) < 1e-3 * ORIENTATION_TOL_RAD
+            done = (np.linalg.norm(e[:, :3], axis=1) < 1e-2 * POSITION_TOL_MM / M_TO_MM) & (
+                np.linalg.norm(e[:, 3:], axis=1) < 1e-2 * ORIENTATION_TOL_RAD
             )
             idx = np.flatnonzero(active)
             active[idx[done]] = False
@@ -299,6 +299,40 @@ class Robot:
         joints[todo[found]] = q.reshape(m, restarts, self.dof)[np.flatnonzero(found), pick[found]]
         return self._result(joints, targets)
 
+    def _coarse_to_fine(self, targets: np.ndarray, q_start: np.ndarray, factor: int = 16):
+        """Joints for a path: every ``factor``-th pose solved first (recursively; the
+        coarsest few in sequence, each from the one before), then all poses at once from
+        the interpolated coarse solutions. Returns (joints, converged)."""
+        n = len(targets)
+        if n <= factor:
+            # the coarsest handful: all at once from the start, then in sequence where a
+            # solution lands on another branch than its predecessor's
+            c: list = []
+            q = self._wrap(
+                self._newton(np.tile(q_start, (n, 1)), targets, converged=c), q_start[None]
+            )
+            conv = c[0]
+            ref = q_start
+            for i in range(n):
+                if not conv[i] or np.max(np.abs(q[i] - ref)) > np.pi / 4:
+                    c = []
+                    qi = self._newton(ref[None].copy(), targets[i : i + 1], converged=c)
+                    q[i], conv[i] = self._wrap(qi, ref[None])[0], c[0][0]
+                if conv[i]:
+                    ref = q[i]
+            return q, conv
+        keys = np.unique(np.r_[np.arange(0, n, factor), n - 1])
+        q_keys, c_keys = self._coarse_to_fine(targets[keys], q_start, factor)
+        idx = np.arange(n)
+        if c_keys.any():  # interpolate between the keyframes that converged only
+            keys, q_keys = keys[c_keys], q_keys[c_keys]
+            q0 = np.stack([np.interp(idx, keys, q_keys[:, j]) for j in range(self.dof)], axis=1)
+        else:
+            q0 = np.tile(q_start, (n, 1))
+        c = []
+        q = self._wrap(self._newton(q0, targets, converged=c), q0)
+        return q, c[0]
+
     @_single_threaded
     def ik_trajectory(
         self,
@@ -306,53 +340,50 @@ class Robot:
         frame: str = "flange",
         q_start=None,
         max_joint_step: float = 0.25,
-        stride: int = 50,
+        max_gap: int = 5,
     ) -> IKResult:
         """IK for a whole trajectory in one call, on one configuration branch.
 
         The first pose is solved from ``q_start`` (or by a multi-start solve
-        that prefers the arm's mid-range); every ``stride``-th pose then starts
-        from that solution and all of them are solved together, batched; then
-        every pose starts from the interpolated solutions of those, again all
-        together. Any pose that failed,
-        or whose solution jumps by more than ``max_joint_step`` (rad) from its
-        neighbour's (a branch flip), is solved again from its neighbour's
-        solution, in order along the trajectory, so the whole trajectory stays
-        on the first pose's branch.
+        that prefers the arm's mid-range). The path is then solved coarse to
+        fine: every 16th pose first (recursively; the coarsest handful from
+        the first pose's solution, in sequence where one lands on another
+        branch than its predecessor), then all poses at
+        once, batched, from the interpolated coarse solutions. A walk along the
+        result checks that each pose stays within ``max_joint_step`` (rad per
+        pose) of the last solved one; where one does not (a branch flip) or
+        failed, the rest of the path is solved again from the last solved
+        pose. A pose that still fails is flagged; after ``max_gap`` of them in
+        a row (the path has left the robot's reach) the rest is not retried.
         """
         targets = self._flange_targets(poses, frame)
         n = len(targets)
         if q_start is None:
-            first = self.ik(targets[:1])
-            q_prev = first.joints[0]
+            q_prev = self.ik(targets[:1]).joints[0]
         else:
             q_prev = np.asarray(q_start, dtype=float).reshape(self.dof)
-        # coarse to fine: every ``stride``-th pose from the first one's solution, all at
-        # once (along a smooth following path the damped steps stay on that branch), then
-        # every pose from the interpolated coarse solutions, all at once
-        keys = np.unique(np.r_[np.arange(0, n, stride), n - 1])
-        q_keys = self._newton(np.broadcast_to(q_prev, (len(keys), self.dof)).copy(), targets[keys])
-        q_keys = self._wrap(q_keys, q_prev[None])
-        idx = np.arange(n)
-        q0 = np.stack([np.interp(idx, keys, q_keys[:, j]) for j in range(self.dof)], axis=1)
-        conv: list = []
-        q = self._wrap(self._newton(q0, targets, converged=conv), q0)
-        converged = conv[0] & self.within_limits(q)
-        # where a pose failed or jumped from its neighbour (a branch flip), solve it again
-        # from its neighbour's solution, walking along the trajectory
-        jumps = np.r_[False, np.max(np.abs(np.diff(q, axis=0)), axis=1) > max_joint_step]
-        solved = converged.copy()
-        for i in np.flatnonzero(jumps | ~converged):
-            before = np.flatnonzero(solved[:i])
-            if len(before) == 0:
+        q, conv = self._coarse_to_fine(targets, q_prev)
+        conv = conv & self.within_limits(q)
+        solved = np.zeros(n, bool)
+        last, failures, i = -1, 0, 0
+        while i < n:
+            ref = q_prev if last < 0 else q[last]
+            gap = i - last if last >= 0 else 1
+            consistent = np.max(np.abs(q[i] - ref)) <= max_joint_step * gap
+            if conv[i] and consistent:
+                solved[i], last, failures = True, i, 0
+                i += 1
                 continue
-            ref = q[before[-1]]  # the last solved neighbour, not an unsolved one
-            qi = self._wrap(self._newton(ref[None], targets[i : i + 1]), ref[None])[0]
-            ok = self._result(qi[None], targets[i : i + 1]).success[0]
-            if ok and np.max(np.abs(qi - ref)) <= max_joint_step * (i - before[-1]):
-                q[i], solved[i] = qi, True
-            else:
-                solved[i] = False
+            if failures >= max_gap:
+                i += 1
+                continue
+            # solve the rest of the path again from the last solved pose
+            q_tail, c_tail = self._coarse_to_fine(targets[i:], ref)
+            q[i:], conv[i:] = q_tail, c_tail & self.within_limits(q_tail)
+            if conv[i] and np.max(np.abs(q[i] - ref)) <= max_joint_step * gap:
+                continue  # the walk accepts it now
+            failures += 1
+            i += 1
         final = self._result(q, targets)
         # a pose left on another branch is not a solution of this trajectory
         return IKResult(
@@ -475,6 +506,70 @@ class Robot:
         twist = np.concatenate([np.asarray(velocity_mm_s, dtype=float), np.zeros(3)])
         return np.linalg.solve(J, np.broadcast_to(twist, (len(J), 6))[:, :, None])[:, :, 0]
 
+    def reachable_span(
+        self, poses, frame: str = "camera", velocity_mm_s: np.ndarray | None = None, q_start=None
+    ) -> dict[str, object]:
+        """The contiguous run of a pose sequence that the robot can follow, on one branch.
+
+        The poses are solved as one trajectory, both ways from a reachable seed
+        (the pose nearest the middle that a multi-start IK solves); a pose is
+        feasible when it is solved within the joint limits and, with
+        ``velocity_mm_s``, when the joint speeds that moving the camera at that
+        velocity needs are within the robot's limits and no singularity lies
+        between it and its neighbours (the Jacobian's determinant keeps its
+        sign). Returns ``any``, the run's
+        ``first`` and ``last`` indices, and per pose ``reachable``,
+        ``speed_ratio`` (largest joint speed over its limit), ``feasible`` and
+        ``joints``.
+        """
+        P = _check_poses(poses)
+        n = len(P)
+        out = {
+            "any": False,
+            "first": -1,
+            "last": -1,
+            "reachable": np.zeros(n, bool),
+            "speed_ratio": np.full(n, np.nan),
+            "feasible": np.zeros(n, bool),
+            "joints": np.full((n, self.dof), np.nan),
+        }
+        order = np.argsort(np.abs(np.arange(n) - n // 2), kind="stable")
+        probe = order[:: max(1, n // 12)][:12]
+        first = self.ik(P[probe], frame, q0=q_start)
+        if not first.success.any():
+            return out
+        seed = int(probe[np.flatnonzero(first.success)[0]])
+        q_seed = first.joints[np.flatnonzero(first.success)[0]]
+        up = self.ik_trajectory(P[seed:], frame, q_start=q_seed)
+        down = self.ik_trajectory(P[: seed + 1][::-1], frame, q_start=q_seed)
+        q = np.concatenate([down.joints[::-1][:-1], up.joints])
+        ok = np.concatenate([down.success[::-1][:-1], up.success])
+        good = ok.copy()
+        if velocity_mm_s is not None:
+            ratio = np.full(n, np.inf)
+            if ok.any():
+                qd = self.following_joint_speeds(q[ok], velocity_mm_s, frame)
+                ratio[ok] = np.max(np.abs(qd) / self.velocity_limits, axis=1)
+                # a singularity between two samples (the Jacobian's determinant changes
+                # sign) needs unbounded joint speed somewhere between them
+                det = np.full(n, np.nan)
+                det[ok] = np.linalg.det(self.jacobian(q[ok], frame))
+                flip = np.sign(det[1:]) * np.sign(det[:-1]) < 0
+                ratio[:-1][flip] = np.inf
+                ratio[1:][flip] = np.inf
+            out["speed_ratio"] = ratio
+            good &= ratio <= 1.0
+        out.update({"reachable": ok, "feasible": good, "joints": q})
+        if good[seed]:
+            lo = seed
+            while lo > 0 and good[lo - 1]:
+                lo -= 1
+            hi = seed
+            while hi < n - 1 and good[hi + 1]:
+                hi += 1
+            out.update({"any": True, "first": lo, "last": hi})
+        return out
+
     def reachable_interval(
         self,
         template,
@@ -485,17 +580,10 @@ class Robot:
     ) -> dict[str, object]:
         """The x-range the robot reaches for poses that differ from ``template`` only by x.
 
-        This turns the paper's working range [P_x,min, P_x,max] into a property of
-        the robot. The poses at ``x_mm`` (increasing) are solved as one trajectory
-        on one branch, both ways from a reachable seed (the pose nearest the
-        middle that a multi-start IK solves); the interval is the contiguous run
-        around the seed solved within the joint limits and, when
-        ``velocity_mm_s`` is given, with the joint speeds that following at that
-        velocity needs within the robot's limits.
-
-        Returns a dict with ``x_min``, ``x_max`` (mm, NaN when nothing is
-        reachable), per-x ``reachable``, ``speed_ok``, ``joints`` and
-        ``speed_ratio`` (the largest joint speed over its limit).
+        This turns the paper's working range [P_x,min, P_x,max] into a property
+        of the robot: see :meth:`reachable_span` for what counts as reachable.
+        Returns ``x_min``, ``x_max`` (mm, NaN when nothing is reachable) and,
+        per x, ``reachable``, ``speed_ok``, ``speed_ratio`` and ``joints``.
         """
         x = np.asarray(x_mm, dtype=float)
         if x.ndim != 1 or len(x) < 2 or np.any(np.diff(x) <= 0):
@@ -503,46 +591,16 @@ class Robot:
         T = check_transform(template, "template", rigid=True)
         poses = np.repeat(T[None], len(x), axis=0)
         poses[:, 0, 3] = x
-        n = len(x)
-        order = np.argsort(np.abs(np.arange(n) - n // 2))
-        probe = order[: min(n, 9)]
-        first = self.ik(poses[probe], frame, q0=q_start)
-        out = {
+        span = self.reachable_span(poses, frame, velocity_mm_s, q_start)
+        return {
             "x_mm": x,
-            "reachable": np.zeros(n, bool),
-            "speed_ok": np.zeros(n, bool),
-            "joints": np.full((n, self.dof), np.nan),
-            "speed_ratio": np.full(n, np.nan),
-            "x_min": float("nan"),
-            "x_max": float("nan"),
+            "reachable": span["reachable"],
+            "speed_ok": span["speed_ratio"] <= 1.0,
+            "speed_ratio": span["speed_ratio"],
+            "joints": span["joints"],
+            "x_min": float(x[span["first"]]) if span["any"] else float("nan"),
+            "x_max": float(x[span["last"]]) if span["any"] else float("nan"),
         }
-        if not first.success.any():
-            return out
-        seed_idx = int(probe[np.flatnonzero(first.success)[0]])
-        q_seed = first.joints[np.flatnonzero(first.success)[0]]
-        up = self.ik_trajectory(poses[seed_idx:], frame, q_start=q_seed)
-        down = self.ik_trajectory(poses[: seed_idx + 1][::-1], frame, q_start=q_seed)
-        q = np.concatenate([down.joints[::-1][:-1], up.joints])
-        ok = np.concatenate([down.success[::-1][:-1], up.success])
-        out["joints"], out["reachable"] = q, ok
-        good = ok.copy()
-        if velocity_mm_s is not None:
-            ratio = np.full(n, np.inf)
-            if ok.any():
-                qd = self.following_joint_speeds(q[ok], velocity_mm_s, frame)
-                ratio[ok] = np.max(np.abs(qd) / self.velocity_limits, axis=1)
-            out["speed_ratio"] = ratio
-            out["speed_ok"] = ratio <= 1.0
-            good &= out["speed_ok"]
-        if good[seed_idx]:
-            lo = seed_idx
-            while lo > 0 and good[lo - 1]:
-                lo -= 1
-            hi = seed_idx
-            while hi < n - 1 and good[hi + 1]:
-                hi += 1
-            out["x_min"], out["x_max"] = float(x[lo]), float(x[hi])
-        return out
 
     # ----------------------------------------------------------------- sensitivity
 
@@ -584,5 +642,8 @@ class Robot:
             w = (R0 @ w_local[:, :, None])[:, :, 0]
             return torch.cat([T[:, :3, 3] * M_TO_MM, w], dim=1)  # (N, 6)
 
-        Jd = torch.autograd.functional.jacobian(pose_vector, delta)  # (N, 6, J, 3)
-        return Jd.reshape(len(qt), 6, -1).numpy()
+        # forward mode: one pass per parameter (18), whatever the number of configurations
+        Jd = torch.autograd.functional.jacobian(
+            pose_vector, delta, strategy="forward-mode", vectorize=True
+        )  # (N, 6, J, 3)
+        return Jd.reshape(len(qt), 6, -1).detach().numpy()
