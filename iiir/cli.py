@@ -435,9 +435,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Options whose value is a comma-separated list that may start with a minus sign.
+_VECTOR_OPTIONS = ("--x-range", "--direction", "--viewpoint", "--noise")
+
+
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """``--x-range -300,300`` -> ``--x-range=-300,300`` (argparse would take -300 for an option)."""
+    out: list[str] = []
+    it = iter(argv)
+    for arg in it:
+        if arg in _VECTOR_OPTIONS:
+            value = next(it, None)
+            out.append(arg if value is None else f"{arg}={value}")
+        else:
+            out.append(arg)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         with np.errstate(all="ignore"):

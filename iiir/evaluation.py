@@ -122,3 +122,77 @@ def scaled_scanner(noise_scale: float = 1.0, outlier_fraction: float | None = No
     if outlier_fraction is not None:
         out = replace(out, outlier_fraction=outlier_fraction)
     return out
+
+
+def normal_trials(
+    part: Part,
+    radii_mm: Sequence[float],
+    seeds: Iterable[int],
+    scanner: ScannerModel | None = None,
+    model: Model | None = None,
+) -> list[dict[str, Any]]:
+    """Normal error at the carried target against the twin's truth, per scan and radius.
+
+    Each scan is registered (belt prior); the normal at P'_t is then found by
+    the paper's LSA plane fit, by the noise-weighted fit, and taken from the
+    model through the registration. Rows: seed, method, radius, angle error
+    (deg) against the true normal, number of points; a fit that fails (too few
+    points) is a row with ``angle_deg`` NaN and the reason.
+    """
+    from .registration import carry_normal, carry_target
+    from .targeting import angle_deg, fit_normal_lsa
+
+    scanner = scanner or ScannerModel()
+    model = model or Model.from_part(part)
+    rows = []
+    for seed in seeds:
+        scan = scan_part(part, seed=seed, scanner=scanner)
+        pts = scan.points_in_scanner
+        res = register(
+            model,
+            pts,
+            "prior",
+            viewpoint=scan.viewpoints_in_scanner,
+            noise_mm=scanner.depth_noise(pts) if scanner.noise_mm.max() > 0 else None,
+        )
+        truth = carry_normal(scan.model2scanner, part.normal_in_model)
+        p_t = carry_target(res.model2scanner, part.target_in_model)
+        carried = carry_normal(res.model2scanner, part.normal_in_model)
+        noise = scanner.noise_at(np.array([p_t[2]]))[0]
+        rows.append(
+            {
+                "seed": seed,
+                "method": "model",
+                "radius_mm": np.nan,
+                "n_points": 0,
+                "angle_deg": angle_deg(carried, truth),
+                "registration": res.status,
+            }
+        )
+        for r in radii_mm:
+            for method, kw in (("lsa", {}), ("weighted", {"noise_mm": noise})):
+                try:
+                    fit = fit_normal_lsa(pts, p_t, carried, r, **kw)
+                    rows.append(
+                        {
+                            "seed": seed,
+                            "method": method,
+                            "radius_mm": r,
+                            "n_points": fit.n_points,
+                            "angle_deg": angle_deg(fit.normal, truth),
+                            "registration": res.status,
+                        }
+                    )
+                except ValueError as exc:
+                    rows.append(
+                        {
+                            "seed": seed,
+                            "method": method,
+                            "radius_mm": r,
+                            "n_points": 0,
+                            "angle_deg": np.nan,
+                            "reason": str(exc),
+                            "registration": res.status,
+                        }
+                    )
+    return rows

@@ -312,14 +312,15 @@ class Robot:
                 self._newton(np.tile(q_start, (n, 1)), targets, converged=c), q_start[None]
             )
             conv = c[0]
-            ref = q_start
+            ref, misses = q_start, 0
             for i in range(n):
-                if not conv[i] or np.max(np.abs(q[i] - ref)) > np.pi / 4:
-                    c = []
-                    qi = self._newton(ref[None].copy(), targets[i : i + 1], converged=c)
+                if misses < 3 and (not conv[i] or np.max(np.abs(q[i] - ref)) > np.pi / 4):
+                    c = []  # from a near neighbour a reachable pose converges in a few steps
+                    qi = self._newton(ref[None].copy(), targets[i : i + 1], 12, converged=c)
                     q[i], conv[i] = self._wrap(qi, ref[None])[0], c[0][0]
+                    misses = 0 if conv[i] else misses + 1
                 if conv[i]:
-                    ref = q[i]
+                    ref, misses = q[i], 0
             return q, conv
         keys = np.unique(np.r_[np.arange(0, n, factor), n - 1])
         q_keys, c_keys = self._coarse_to_fine(targets[keys], q_start, factor)
@@ -377,9 +378,17 @@ class Robot:
             if failures >= max_gap:
                 i += 1
                 continue
-            # solve the rest of the path again from the last solved pose
-            q_tail, c_tail = self._coarse_to_fine(targets[i:], ref)
-            q[i:], conv[i:] = q_tail, c_tail & self.within_limits(q_tail)
+            if conv[i]:
+                # solved, but on another branch: solve the rest again from the last solved pose
+                q_tail, c_tail = self._coarse_to_fine(targets[i:], ref)
+                q[i:], conv[i:] = q_tail, c_tail & self.within_limits(q_tail)
+            else:
+                # not solved: try this pose alone from the last solved one
+                c: list = []
+                qi = self._wrap(
+                    self._newton(ref[None].copy(), targets[i : i + 1], 12, converged=c), ref[None]
+                )
+                q[i], conv[i] = qi[0], bool(c[0][0]) and bool(self.within_limits(qi)[0])
             if conv[i] and np.max(np.abs(q[i] - ref)) <= max_joint_step * gap:
                 continue  # the walk accepts it now
             failures += 1
@@ -509,22 +518,23 @@ class Robot:
     def reachable_span(
         self, poses, frame: str = "camera", velocity_mm_s: np.ndarray | None = None, q_start=None
     ) -> dict[str, object]:
-        """The contiguous run of a pose sequence that the robot can follow, on one branch.
+        """The longest contiguous run of a pose sequence the robot can follow on one branch.
 
-        The poses are solved as one trajectory, both ways from a reachable seed
-        (the pose nearest the middle that a multi-start IK solves); a pose is
-        feasible when it is solved within the joint limits and, with
-        ``velocity_mm_s``, when the joint speeds that moving the camera at that
-        velocity needs are within the robot's limits and no singularity lies
-        between it and its neighbours (the Jacobian's determinant keeps its
-        sign). Returns ``any``, the run's
-        ``first`` and ``last`` indices, and per pose ``reachable``,
-        ``speed_ratio`` (largest joint speed over its limit), ``feasible`` and
-        ``joints``.
+        Of 16 poses spread along the sequence, those a multi-start IK solves
+        give up to three seeds (the first, the middle and the last of them,
+        which may lie on different configuration branches); from each the
+        poses are solved as one trajectory both ways, and the longest feasible
+        run wins. A pose is feasible when it is solved within the joint limits
+        and, with ``velocity_mm_s``, when the joint speeds that moving the
+        camera at that velocity needs are within the robot's limits and no
+        singularity lies between it and its neighbours (the Jacobian's
+        determinant keeps its sign). Returns ``any``, the run's ``first`` and
+        ``last`` indices, and per pose ``reachable``, ``speed_ratio`` (largest
+        joint speed over its limit), ``feasible`` and ``joints``.
         """
         P = _check_poses(poses)
         n = len(P)
-        out = {
+        best = {
             "any": False,
             "first": -1,
             "last": -1,
@@ -533,17 +543,33 @@ class Robot:
             "feasible": np.zeros(n, bool),
             "joints": np.full((n, self.dof), np.nan),
         }
-        order = np.argsort(np.abs(np.arange(n) - n // 2), kind="stable")
-        probe = order[:: max(1, n // 12)][:12]
+        probe = np.unique(np.linspace(0, n - 1, min(n, 16)).round().astype(int))
         first = self.ik(P[probe], frame, q0=q_start)
-        if not first.success.any():
-            return out
-        seed = int(probe[np.flatnonzero(first.success)[0]])
-        q_seed = first.joints[np.flatnonzero(first.success)[0]]
+        hits = np.flatnonzero(first.success)
+        if len(hits) == 0:
+            return best
+        for k in sorted({hits[0], hits[len(hits) // 2], hits[-1]}):
+            run = self._span_from(P, frame, velocity_mm_s, int(probe[k]), first.joints[k])
+            length = run["last"] - run["first"] if run["any"] else -1
+            if length > (best["last"] - best["first"] if best["any"] else -1):
+                best = run
+        return best
+
+    def _span_from(self, P, frame, velocity_mm_s, seed: int, q_seed: np.ndarray) -> dict:
+        """The feasible run around ``seed``, solving both ways from ``q_seed``."""
+        n = len(P)
         up = self.ik_trajectory(P[seed:], frame, q_start=q_seed)
         down = self.ik_trajectory(P[: seed + 1][::-1], frame, q_start=q_seed)
         q = np.concatenate([down.joints[::-1][:-1], up.joints])
         ok = np.concatenate([down.success[::-1][:-1], up.success])
+        out = {
+            "any": False,
+            "first": -1,
+            "last": -1,
+            "reachable": ok,
+            "joints": q,
+            "speed_ratio": np.full(n, np.nan),
+        }
         good = ok.copy()
         if velocity_mm_s is not None:
             ratio = np.full(n, np.inf)
@@ -559,7 +585,7 @@ class Robot:
                 ratio[1:][flip] = np.inf
             out["speed_ratio"] = ratio
             good &= ratio <= 1.0
-        out.update({"reachable": ok, "feasible": good, "joints": q})
+        out["feasible"] = good
         if good[seed]:
             lo = seed
             while lo > 0 and good[lo - 1]:

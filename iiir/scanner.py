@@ -23,7 +23,14 @@ import open3d as o3d
 
 from . import scene
 from .calibration import TABLE1_NOISE_MM
-from .frames import apply_transform, check_points, check_transform, invert_transform
+from .frames import (
+    apply_transform,
+    check_points,
+    check_transform,
+    invert_transform,
+    make_transform,
+    nearest_rotation,
+)
 from .io import atomic_path, read_json, write_json
 from .parts import Part, raycasting_scene
 
@@ -172,9 +179,14 @@ def read_scan(path: str | Path) -> Scan:
 
 
 def belt2scanner(scanner2robot: np.ndarray | None = None) -> np.ndarray:
-    """The belt frame B at t = 0 in S (origin on the belt surface under the scanner)."""
-    s2r = scene.TRUE_SCANNER2ROBOT if scanner2robot is None else scanner2robot
-    return invert_transform(s2r) @ scene.belt2robot(0.0)
+    """The belt frame B at t = 0 in S (origin on the belt surface under the scanner).
+
+    An affine calibration (the paper's LSA) is first projected onto its nearest
+    rigid transform (polar decomposition), so the result is a rigid pose.
+    """
+    s2r = scene.TRUE_SCANNER2ROBOT if scanner2robot is None else np.asarray(scanner2robot, float)
+    rigid = make_transform(nearest_rotation(s2r[:3, :3])[0], s2r[:3, 3])
+    return invert_transform(rigid) @ scene.belt2robot(0.0)
 
 
 def _belt_mesh(half_length: float = 1500.0, half_width: float = 400.0):

@@ -59,7 +59,7 @@ def camera_pose(
 
 
 #: Scan points within this distance of P'_t are used for its normal (mm).
-NORMAL_RADIUS_MM = 15.0
+NORMAL_RADIUS_MM = 20.0
 #: Fewer scan points than this near P'_t: the scan does not see the target.
 MIN_NORMAL_POINTS = 12
 
@@ -96,7 +96,11 @@ def fit_normal_lsa(
     With ``noise_mm`` (per-axis std of the scanner's noise, in the points'
     frame) the fit weights the distances by the noise along the normal, the
     maximum-likelihood plane for anisotropic noise: the generalised
-    eigenproblem C n = lambda N n.
+    eigenproblem C n = lambda N n. It removes the tilt bias of plain LSA for
+    a fixed set of points, but choosing the points by their (noisy) distance
+    from P'_t biases the set itself, and on the twin's scans that costs the
+    weighted fit more than it gains (notebook 03); the model's normal carried
+    by the registration beats both.
 
     Raises ``ValueError`` when fewer than ``MIN_NORMAL_POINTS`` points lie
     near the target (the scan does not see it), or when the fitted surface

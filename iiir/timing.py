@@ -125,7 +125,7 @@ def robot_window(
     speed_mm_s: float,
     direction=(1.0, 0.0, 0.0),
     horizon_s: float = 120.0,
-    step_s: float = 0.25,
+    step_s: float = 0.5,
 ) -> Window:
     """The window the robot itself allows: every pose reachable within the joint limits, on
     one branch, and the joint speeds that following at V needs within the robot's limits.
