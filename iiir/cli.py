@@ -273,6 +273,23 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return EXIT_OK if plan.ok else EXIT_NOT_OK
 
 
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from .parts import load_part
+    from .pipeline import run_inspection
+
+    part = load_part(args.part)
+    if not part.mark:
+        raise InputError(f"part {part.name} has no printed mark to inspect")
+    if args.images is not None and args.images < 2:
+        raise InputError("--images must be at least 2")
+    run = run_inspection(
+        part, seed=args.seed, method=args.method, max_images=args.images, progress=not args.quiet
+    )
+    files = run.save(args.out) if args.out else {}
+    sys.stdout.write(dumps_json({**run.summary, **({"files": files} if files else {})}))
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- wiring
 
 
@@ -432,6 +449,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", default="abb_irb2400", help="robot name (see `iiir robots`)")
     p.add_argument("--out", metavar="FILE.json", help="also write the JSON here")
     p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser(
+        "inspect",
+        help="run one complete simulated inline inspection (Sections 2-4, Table 2)",
+        description="Scan, register, plan, solve IK, execute (with the twin's error sources), "
+        "image the mark every 0.5 s from the camera's actual pose and measure it; print Table "
+        "2's statistics as JSON and, with --out, write the images, images.csv and summary.json.",
+    )
+    p.add_argument("--part", default="plate", help="a part with a printed mark (default plate)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--method", choices=("paper", "improved"), default="paper")
+    p.add_argument("--images", type=int, help="stop after this many images")
+    p.add_argument("--out", metavar="DIR", help="write images, images.csv and summary.json here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_inspect)
     return parser
 
 

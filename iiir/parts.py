@@ -7,16 +7,18 @@ A part is a folder under ``datasets/parts/`` holding a closed triangle mesh
       "name": "plate",
       "description": "...",
       "mesh": "plate.ply",
-      "target": {"point_mm": [x, y, z], "normal": [nx, ny, nz], "standoff_mm": d},
+      "target": {"point_mm": [x, y, z], "normal": [nx, ny, nz], "standoff_mm": d,
+                 "image_x_axis": [ux, uy, uz]},                      (optional)
       "placement": {"rest": "model" | "auto", "yaw_deg": [lo, hi]},
       "mark": {"shape": "circle", "area_mm2": 301.69}            (optional)
     }
 
 ``target`` is the paper's P_t, n_t and d (Fig. 7a); the camera sits at
-P_c = P_t + d n_t (Eq. 6). ``placement.rest`` says how the part lies on the
-belt: ``model`` on the face that is the plane z = 0 of its model frame,
-``auto`` on any face of its convex hull that is statically stable. Drop a new
-folder there and :func:`load_part` validates it.
+P_c = P_t + d n_t (Eq. 6). ``image_x_axis`` (model frame) fixes the camera's
+roll: its image X follows that direction; without it, the belt's.
+``placement.rest`` says how the part lies on the belt: ``model`` on the face
+that is the plane z = 0 of its model frame, ``auto`` on any face of its
+convex hull that is statically stable. Drop a new folder there and :func:`load_part` validates it.
 """
 
 from __future__ import annotations
@@ -73,6 +75,7 @@ class Part:
     yaw_range_deg: tuple[float, float] = (-180.0, 180.0)
     mark: dict[str, Any] | None = None
     spec: dict[str, Any] = field(default_factory=dict, repr=False)
+    image_x_in_model: np.ndarray | None = None  # the camera's image X, when the spec fixes it
 
     # ----------------------------------------------------------------- geometry
 
@@ -281,6 +284,11 @@ def load_part(name_or_path: str | Path, folder: Path | None = None) -> Part:
         )
     if scene.compute_occupancy(query[1:]).numpy()[0] > 0.5:
         raise ValueError(f"part {name}: the target normal points into the part, not outward")
+    image_x = None
+    if "image_x_axis" in target:
+        image_x = _spec_vector(target, "image_x_axis", name)
+        if np.linalg.norm(np.cross(image_x, normal)) < 1e-6:
+            raise ValueError(f"part {name}: target.image_x_axis is parallel to the normal")
     placement = spec.get("placement", {})
     rest = placement.get("rest", "model")
     if rest not in ("model", "auto"):
@@ -301,6 +309,7 @@ def load_part(name_or_path: str | Path, folder: Path | None = None) -> Part:
         yaw_range_deg=yaw,  # type: ignore[arg-type]
         mark=spec.get("mark"),
         spec=spec,
+        image_x_in_model=image_x,
     )
     part.stable_poses()  # a part that cannot rest as specified is a bad spec
     return part

@@ -123,6 +123,7 @@ def plan_inspection(
     q_home: np.ndarray | None = None,
     model: Model | None = None,
     seed: int = 0,
+    registration: RegistrationResult | None = None,
 ) -> Plan:
     """Plan the inspection of one scanned part (Section 3).
 
@@ -139,6 +140,7 @@ def plan_inspection(
     registration_method : see :func:`iiir.registration.register`
     scanner : the scanner (its noise and cameras; default the twin's)
     q_home : the robot's joints when the scan is taken (default: all zero)
+    registration : a registration to use instead of registering the scan
 
     Returns a :class:`Plan` whose status is ``ok`` or says why not:
     ``registration_failed``, ``registration_ambiguous``, ``target_not_seen``,
@@ -150,7 +152,7 @@ def plan_inspection(
     robot = robot or Robot()
     scanner = scanner or ScannerModel()
     model = model or Model.from_part(part)
-    reg = register(
+    reg = registration or register(
         model,
         scan_points,
         registration_method,
@@ -211,4 +213,351 @@ def plan_inspection(
         poses=poses,
         approach=approach,
         **base,
+    )
+
+
+# --------------------------------------------------------------------------- the whole twin
+
+
+#: The image interval of the paper (s), and the control/camera rate of the twin (Hz).
+IMAGE_INTERVAL_S = paper.IMAGE_INTERVAL_S
+CONTROL_RATE_HZ = 60.0
+#: The improved method's visual servo: it measures the mark in every other camera frame
+#: (30 Hz), its command changes two frames later, with this gain per update, and the
+#: centroid of a measurement carries this noise (mm; the improved centroid's on the
+#: twin's images, tests/test_inspection.py).
+FEEDBACK_RATE_HZ = 60.0
+FEEDBACK_DELAY_S = 1 / paper.CAMERA_FPS
+FEEDBACK_GAIN = 0.6
+VELOCITY_GAIN = 0.5
+CENTROID_NOISE_MM = 0.002
+
+
+@dataclass(frozen=True)
+class MethodChoice:
+    """Which method each stage uses: the paper's or the improved one."""
+
+    calibration: str  # "lsa" | "weighted"
+    normal: str  # "lsa" | "model"
+    measurement: str  # "paper" | "improved"
+    feedback: bool  # correct the following velocity from the mark's motion in the images
+
+    @classmethod
+    def of(cls, method: str) -> MethodChoice:
+        if method == "paper":
+            return cls("lsa", "lsa", "paper", False)
+        if method == "improved":
+            return cls("weighted", "model", "improved", True)
+        raise ValueError(f"method must be 'paper' or 'improved', got {method!r}")
+
+
+@dataclass(frozen=True)
+class InspectionRun:
+    """One simulated inline inspection: the images, per-image results, Table 2."""
+
+    method: str
+    times_s: np.ndarray
+    images: list
+    centers_px: np.ndarray
+    centers_mm: np.ndarray
+    areas_mm2: np.ndarray
+    true_image_motion_mm: np.ndarray  # where the mark's centre really is in each image (mm)
+    summary: dict[str, Any]
+    plan: Plan
+
+    def save(self, folder) -> dict[str, str]:
+        """Write the images (PNG), ``images.csv`` (one row per image) and ``summary.json``."""
+        from pathlib import Path
+
+        import cv2
+
+        from .io import atomic_path, write_json, write_numeric_csv
+
+        out = Path(folder)
+        out.mkdir(parents=True, exist_ok=True)
+        for k, img in enumerate(self.images):
+            with atomic_path(out / f"image_{k:03d}.png") as tmp:
+                if not cv2.imwrite(str(tmp), img):
+                    raise OSError(f"could not write {out / f'image_{k:03d}.png'}")
+        move = np.r_[np.nan, np.linalg.norm(np.diff(self.centers_mm, axis=0), axis=1)]
+        speed = move / np.r_[np.nan, np.diff(self.times_s)]
+        data = np.column_stack(
+            [
+                np.arange(len(self.times_s)),
+                self.times_s,
+                self.centers_px,
+                self.areas_mm2,
+                self.areas_mm2 - paper.MARK_AREA_MM2,
+                move,
+                speed,
+            ]
+        )
+        write_numeric_csv(
+            out / "images.csv",
+            [
+                "image",
+                "t_s",
+                "center_u_px",
+                "center_v_px",
+                "area_mm2",
+                "area_error_mm2",
+                "movement_mm",
+                "speed_mm_s",
+            ],
+            data,
+        )
+        write_json(out / "summary.json", self.summary)
+        return {
+            "images": str(out),
+            "csv": str(out / "images.csv"),
+            "summary": str(out / "summary.json"),
+        }
+
+
+def _visual_servo(
+    robot,
+    face,
+    t_ctrl,
+    q_cmd,
+    q_act,
+    executed,
+    part_in_camera,
+    t_start,
+    t_end,
+    rng,
+    delay,
+    progress=False,
+):
+    """Hold the mark where the first frame saw it: an integral visual servo at 30 Hz.
+
+    At each feedback frame the mark's position in the camera (the true one
+    plus the centroid's measurement noise: the camera frames between the
+    inspection images are not rendered) is compared with where it was at the
+    start; the camera's commanded position moves by ``FEEDBACK_GAIN`` times
+    that offset (in R), from ``FEEDBACK_DELAY_S`` later on, through the
+    Jacobian's inverse (a differential correction of the planned joints).
+    Returns the corrected commanded and executed joints.
+    """
+    q_cmd, q_act = q_cmd.copy(), q_act
+    frames = np.arange(t_start, t_end, 1.0 / FEEDBACK_RATE_HZ)
+    reference = None
+    pending: list[tuple[float, np.ndarray]] = []  # corrections not yet seen in the image
+    last, velocity = None, np.zeros(2)
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, desc="visual servo", unit="frame")
+    for t in frames:
+        mc = part_in_camera(t, q_act)
+        seen = (mc[:3, :3] @ face.center_mm + mc[:3, 3])[:2]
+        seen = seen + rng.normal(0.0, CENTROID_NOISE_MM, 2)
+        if reference is None:
+            reference = seen
+            continue
+        # a correction reaches the image after the command delay, the controller's
+        # latency and the servo's lag: count those still under way (a Smith predictor)
+        pending = [(ti, d) for ti, d in pending if ti > t - delay]
+        offset = seen - reference + sum((d for _, d in pending), np.zeros(2))
+        qi = np.array([np.interp(t, t_ctrl, q_act[:, j]) for j in range(robot.dof)])
+        R_cam = robot.fk(qi, "camera")[0][:3, :3]
+        # the camera follows the mark by a share of its offset, plus what the mark's recent
+        # velocity will add over the loop's delay (velocity feed-forward)
+        if last is not None:
+            velocity = 0.7 * velocity + 0.3 * (seen - last) * FEEDBACK_RATE_HZ
+        last = seen
+        move = FEEDBACK_GAIN * offset + VELOCITY_GAIN * velocity / FEEDBACK_RATE_HZ
+        pending.append((t, -move))
+        step = R_cam @ np.r_[move, 0.0]
+        later = t_ctrl >= t + FEEDBACK_DELAY_S
+        if not later.any():
+            break
+        J = robot.jacobian(q_cmd[later], "camera")
+        twist = np.broadcast_to(np.r_[step, 0.0, 0.0, 0.0], (int(later.sum()), 6))
+        q_cmd[later] += np.linalg.solve(J, twist[:, :, None])[:, :, 0]
+        q_act = executed(q_cmd)
+    return q_cmd, q_act
+
+
+def run_inspection(
+    part: Part,
+    seed: int = 0,
+    method: str = "paper",
+    errors=None,
+    robot: Robot | None = None,
+    camera=None,
+    speed_mm_s: float = paper.BELT_SPEED_MM_S,
+    max_images: int | None = None,
+    progress: bool = False,
+) -> InspectionRun:
+    """One complete simulated inline inspection (Sections 2-4) on the twin.
+
+    Scan the part on the belt, calibrate (a simulated Table-1 experiment) and
+    register it (or take the truth, when those error sources are off), plan
+    the camera poses and the window, solve the following trajectory's IK,
+    execute it through the error sources (latency, servo lag, encoders, the
+    real arm's joint offsets), let the belt carry the part at its true speed
+    and direction, render an image every 0.5 s from the camera's actual pose,
+    and measure the mark in each. ``method`` chooses the paper's stages or the
+    improved ones (see :class:`MethodChoice`); the same seed gives the same
+    scan, calibration data, belt and noise for both, so they compare on the
+    same run.
+    """
+    from . import calibration as cal
+    from .camera import CameraModel, PlateFace, model2camera, render
+    from .frames import make_transform
+    from .inspection import area_mm2, measure_mark, table2
+    from .motion import ErrorModel, belt_displacement, quantise, servo_response
+    from .scanner import scan_part
+
+    choice = MethodChoice.of(method)
+    errors = errors or ErrorModel()
+    robot = robot or Robot()
+    camera = camera or CameraModel(standoff_mm=part.standoff_mm)
+    face = PlateFace.from_part(part)
+    rng = np.random.default_rng(seed)
+    scan = scan_part(part, seed=seed)
+    truth_s2r = scene.TRUE_SCANNER2ROBOT
+    # calibration
+    if errors.calibration:
+        p, q, _ = cal.CalibrationTwin().simulate(100, seed=seed + 1)
+        s2r = cal.calibrate(p, q, choice.calibration, n_boot=0, folds=0).scanner2robot
+    else:
+        s2r = truth_s2r
+    # registration
+    reg = None
+    if not errors.registration:
+        T = scan.model2scanner
+        reg = RegistrationResult("ok", T, 1.0, 0.0, 1.0, [], "truth")
+    plan = plan_inspection(
+        part,
+        scan.points_in_scanner,
+        s2r,
+        robot,
+        speed_mm_s,
+        normal=choice.normal if errors.registration else "model",
+        registration=reg,
+        seed=seed,
+    )
+    if not plan.ok:
+        raise ValueError(f"no inspection possible: {plan.status} ({plan.reason})")
+    # the window: the paper's box window within the robot's, else the robot's
+    t1, t2 = plan.robot.t1, plan.robot.t2
+    if plan.box.ok and max(plan.box.t1, t1) < min(plan.box.t2, t2):
+        t1, t2 = max(plan.box.t1, t1), min(plan.box.t2, t2)
+    t1 = max(t1, plan.approach.get("earliest_start_s", t1))
+    times = t1 + IMAGE_INTERVAL_S * np.arange(int((t2 - t1) / IMAGE_INTERVAL_S) + 1)
+    if max_images:
+        times = times[:max_images]
+    stamps = (
+        times + rng.normal(0.0, errors.timing_jitter_s, len(times))
+        if errors.timing_jitter_s
+        else times
+    )
+    # the part's true motion
+    model2belt = scan.model2belt
+    theta = np.radians(errors.belt_direction_deg)
+    d_true = np.array([np.cos(theta), np.sin(theta), 0.0])
+
+    # one draw of the belt's motion, on a fine grid
+    grid = np.arange(0.0, times[-1] + 1.0, 0.005)
+    belt_s = belt_displacement(grid, speed_mm_s, errors, np.random.default_rng(seed + 7))
+
+    def part_pose(t):
+        s = np.interp(t, grid, belt_s)
+        return make_transform(np.eye(3), s * d_true) @ scene.belt2robot(0.0) @ model2belt
+
+    # the command: the plan's camera pose carried at the commanded velocity (the improved
+    # method updates that velocity from the images)
+    cam0 = plan.target.camera2robot(plan.direction)
+    v_cmd = speed_mm_s * plan.direction
+    dt = 1.0 / CONTROL_RATE_HZ
+    t_ctrl = np.arange(times[0] - 1.0, times[-1] + 0.2, dt)
+    cmd_pos = cam0[:3, 3] + np.outer(t_ctrl, v_cmd)  # updated in place by the feedback
+    q_offsets = np.radians(errors.joint_offset_deg) * rng.normal(size=robot.dof)
+    cam_cmd = np.repeat(cam0[None], len(t_ctrl), axis=0)
+
+    def executed(q_cmd):
+        """The joints the arm really takes: delayed, lagging, read by encoders."""
+        delayed = np.stack(
+            [np.interp(t_ctrl - errors.latency_s, t_ctrl, q_cmd[:, j]) for j in range(robot.dof)],
+            axis=1,
+        )
+        return quantise(servo_response(delayed, dt, errors.servo_tau_s), errors.encoder_counts)
+
+    cam_cmd[:, :3, 3] = cmd_pos
+    q_cmd = robot.ik_trajectory(cam_cmd, "camera").joints
+    q_act = executed(q_cmd)
+
+    def part_in_camera(t, q_act):
+        """The part's pose in the camera's actual frame at time t, for executed joints q_act."""
+        qi = np.array([np.interp(t, t_ctrl, q_act[:, j]) for j in range(robot.dof)])
+        camera2robot = robot.fk(qi + q_offsets, "camera")[0]  # the real arm's zero offsets
+        return model2camera(camera2robot, part_pose(t))
+
+    if choice.feedback:
+        loop = FEEDBACK_DELAY_S + errors.latency_s + errors.servo_tau_s
+        q_cmd, q_act = _visual_servo(
+            robot,
+            face,
+            t_ctrl,
+            q_cmd,
+            q_act,
+            executed,
+            part_in_camera,
+            times[0],
+            times[-1],
+            rng,
+            loop,
+            progress,
+        )
+
+    def seen(t):
+        return part_in_camera(t, q_act)
+
+    images, centers_px, areas, true_mm = [], [], [], []
+    scale = (
+        camera.scale_mm_per_px
+        if choice.measurement == "paper"
+        else (part.standoff_mm / camera.focal_px)
+    )
+    iterator = range(len(times))
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc=f"inspect ({method})", unit="image")
+    for k in iterator:
+        img = render(camera, face, seen, stamps[k], rng)
+        images.append(img)
+        m = measure_mark(img, choice.measurement)
+        centers_px.append(m.center_px)
+        face_mm2 = face.size_mm[0] * face.size_mm[1]
+        areas.append(area_mm2(m, scale, choice.measurement, face_mm2) if m.found else np.nan)
+        mc = seen(stamps[k])
+        true_mm.append((mc[:3, :3] @ face.center_mm + mc[:3, 3])[:2])
+    centers_px = np.asarray(centers_px, dtype=float)
+    summary = table2(times, centers_px * scale, np.asarray(areas, float))
+    summary.update(
+        {
+            "method": method,
+            "seed": seed,
+            "part": part.name,
+            "t1_s": float(times[0]),
+            "t2_s": float(times[-1]),
+            "scale_mm_per_px": scale,
+            "errors": {k: v for k, v in errors.__dict__.items()},
+            "true_relative_movement_mm": table2(
+                times, np.asarray(true_mm), np.asarray(areas, float)
+            )["relative_movement_mm"],
+        }
+    )
+    return InspectionRun(
+        method,
+        times,
+        images,
+        centers_px,
+        centers_px * scale,
+        np.asarray(areas),
+        np.asarray(true_mm),
+        summary,
+        plan,
     )

@@ -809,8 +809,9 @@ def _fgr(model, scan_points, voxel_size, seed):
 def _belt_starts(model, scan_points, voxel_size, belt2scanner, keep=3, screen=5):
     """Pose hypotheses from the belt prior: x, y and yaw per stable face.
 
-    The part's centre of mass is put above the scan's median and the yaw is
-    swept in ``YAW_STEP_DEG`` steps for every stable face; each pose is scored
+    The yaw is swept in ``YAW_STEP_DEG`` steps for every stable face, the part
+    placed so that the middle of its upward faces (what the scanner would see)
+    lies over the scan's middle; each pose is scored
     by the truncated distance of a sparse scan to the model. The ``screen``
     best distinct poses (at least 15 degrees apart) are aligned by a coarse
     ICP and scored again; the ``keep`` best distinct ones are returned.
@@ -821,11 +822,16 @@ def _belt_starts(model, scan_points, voxel_size, belt2scanner, keep=3, screen=5)
     screen_pts = sparse[:100]
     screen_in_belt = apply_transform(invert_transform(belt2scanner), screen_pts)
     gate = 2.0 * voxel_size
+    samples, normals = model.coverage_samples(4.0)
     scored = []
     for face, pose in enumerate(model.stable_poses()):
         for yaw in np.arange(0.0, 360.0, YAW_STEP_DEG):
-            T = make_transform(Rotation.from_euler("z", yaw, degrees=True), [*centre, 0.0])
-            model2belt = T @ pose.model2rest
+            R = Rotation.from_euler("z", yaw, degrees=True).as_matrix() @ pose.model2rest[:3, :3]
+            # put the middle of what the scanner would see of the part over the scan's middle
+            up = samples if normals is None else samples[(normals @ R.T)[:, 2] > 0.17]
+            seen = np.median(up @ R.T, axis=0)[:2] if len(up) else np.zeros(2)
+            T = make_transform(R, [*(centre - seen), 0.0])
+            model2belt = T @ make_transform(np.eye(3), [0.0, 0.0, pose.model2rest[2, 3]])
             d = model.distance(apply_transform(invert_transform(model2belt), screen_in_belt))
             scored.append((float(np.mean(np.minimum(d, gate) ** 2)), face, yaw, model2belt))
     scored.sort(key=lambda c: c[0])

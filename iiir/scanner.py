@@ -181,12 +181,19 @@ def read_scan(path: str | Path) -> Scan:
 def belt2scanner(scanner2robot: np.ndarray | None = None) -> np.ndarray:
     """The belt frame B at t = 0 in S (origin on the belt surface under the scanner).
 
-    An affine calibration (the paper's LSA) is first projected onto its nearest
-    rigid transform (polar decomposition), so the result is a rigid pose.
+    An affine calibration (the paper's LSA) is first replaced by its nearest
+    rigid transform (polar decomposition) that agrees with it at the belt's
+    origin, so the result is a rigid pose.
     """
     s2r = scene.TRUE_SCANNER2ROBOT if scanner2robot is None else np.asarray(scanner2robot, float)
-    rigid = make_transform(nearest_rotation(s2r[:3, :3])[0], s2r[:3, 3])
-    return invert_transform(rigid) @ scene.belt2robot(0.0)
+    b2r = scene.belt2robot(0.0)
+    A, t = s2r[:3, :3], s2r[:3, 3]
+    # the nearest rotation, translated so that it agrees with the affine map at the belt's
+    # origin (an affine fit's scale would otherwise shift the belt by millimetres)
+    U = nearest_rotation(A)[0]
+    p = np.linalg.solve(A, b2r[:3, 3] - t)  # the belt origin in S
+    rigid = make_transform(U, A @ p + t - U @ p)
+    return invert_transform(rigid) @ b2r
 
 
 def _belt_mesh(half_length: float = 1500.0, half_width: float = 400.0):

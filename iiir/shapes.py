@@ -85,7 +85,7 @@ def _plate() -> tuple[mf.Manifold, dict[str, Any]]:
         "wedge fixture, its normal at theta = -45 deg from X and phi = 28.7 deg from the XY "
         "plane when resting on the belt at yaw 0, with a printed circular mark of area "
         "301.69 mm^2 (radius 9.80 mm) at its centre, the inspection target.",
-        "target": {"point_mm": target, "normal": n, "standoff_mm": 250.0},
+        "target": {"point_mm": target, "normal": n, "standoff_mm": 250.0, "image_x_axis": u},
         "placement": {"rest": "model", "yaw_deg": [0.0, 0.0]},
         "mark": {
             "shape": "circle",

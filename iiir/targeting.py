@@ -151,6 +151,7 @@ class Target:
     standoff_mm: float
     fit: NormalFit | None
     normal_source: str  # "lsa", "weighted" or "model"
+    image_x_in_robot: np.ndarray | None = None  # the part's roll reference, carried
 
     @property
     def camera_in_robot(self) -> np.ndarray:
@@ -158,10 +159,13 @@ class Target:
         return camera_position(self.target_in_robot, self.normal_in_robot, self.standoff_mm)
 
     def camera2robot(self, roll_reference=(1.0, 0.0, 0.0)) -> np.ndarray:
-        """The camera's pose at the moment of the scan (t = 0), in R, OpenCV axes."""
-        return camera_pose(
-            self.target_in_robot, self.normal_in_robot, self.standoff_mm, roll_reference
-        )
+        """The camera's pose at the moment of the scan (t = 0), in R, OpenCV axes.
+
+        The image X follows the part's own roll reference when its spec gives
+        one, else ``roll_reference`` (the belt's direction).
+        """
+        ref = roll_reference if self.image_x_in_robot is None else self.image_x_in_robot
+        return camera_pose(self.target_in_robot, self.normal_in_robot, self.standoff_mm, ref)
 
     @property
     def normal_disagreement_deg(self) -> float:
@@ -209,6 +213,9 @@ def locate_target(
         raise ValueError("the surface at the target faces away from the scanner")
     A = S2R[:3, :3]
     n_r = np.linalg.inv(A).T @ n_t  # normals map by the inverse transpose (LSA fits are affine)
+    image_x = None
+    if part.image_x_in_model is not None:
+        image_x = A @ (T[:3, :3] @ part.image_x_in_model)
     return Target(
         p_t,
         n_t,
@@ -218,4 +225,5 @@ def locate_target(
         part.standoff_mm,
         fit,
         normal,
+        image_x,
     )
