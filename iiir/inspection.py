@@ -95,17 +95,10 @@ def measure_mark(img: np.ndarray, method: str = "paper") -> MarkMeasurement:
     if found is None:
         return _not_found("no mark in the image")
     mask, x0, y0, _ = found
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    contour = max(contours, key=cv2.contourArea)
-    if len(contour) >= 5:
-        (_, _), (ax1, ax2), _ = cv2.fitEllipse(contour)
-        axes = (max(ax1, ax2), min(ax1, ax2))
-    else:
-        axes = (float("nan"), float("nan"))
     if method == "paper":
         m = cv2.moments(mask, binaryImage=True)
         centre = np.array([m["m10"] / m["m00"] + x0, m["m01"] / m["m00"] + y0])
-        return MarkMeasurement(True, centre, m["m00"], axes)
+        return MarkMeasurement(True, centre, m["m00"], _ellipse_axes(mask))
     # improved: partial coverage of each pixel from the local plate and mark levels
     roi = img[y0 : y0 + mask.shape[0], x0 : x0 + mask.shape[1]].astype(np.float32)
     kernel = np.ones((3, 3), np.uint8)
@@ -122,7 +115,19 @@ def measure_mark(img: np.ndarray, method: str = "paper") -> MarkMeasurement:
     area = float(m["m00"])
     center = np.array([m["m10"] / area + x0, m["m01"] / area + y0])
     face = _face_area(img, area, plate_level, mark_level)
+    # the ellipse is the fallback when the face is not wholly in view
+    axes = _ellipse_axes(mask) if not np.isfinite(face) else (np.nan, np.nan)
     return MarkMeasurement(True, center, area, axes, face_area_px=face)
+
+
+def _ellipse_axes(mask: np.ndarray) -> tuple[float, float]:
+    """Major and minor axes (full lengths, pixels) of the ellipse fitted to the mask's outline."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    contour = max(contours, key=cv2.contourArea)
+    if len(contour) < 5:
+        return (float("nan"), float("nan"))
+    (_, _), (ax1, ax2), _ = cv2.fitEllipse(contour)
+    return (max(ax1, ax2), min(ax1, ax2))
 
 
 def _face_area(img: np.ndarray, mark_px: float, plate_level: float, mark_level: float) -> float:
@@ -212,3 +217,29 @@ def table2(
         "area_error_mm2": err_stats,
         "area_error_percent": pct,
     }
+
+
+def pooled_table2(runs, true_area_mm2: float = paper.MARK_AREA_MM2) -> dict[str, Any]:
+    """Table 2 over the images of several runs (movements between consecutive images of the
+    same run). ``runs``: objects with ``times_s``, ``centers_mm`` and ``areas_mm2``."""
+    move, speed, area = [], [], []
+    for r in runs:
+        m = np.linalg.norm(np.diff(np.asarray(r.centers_mm, float), axis=0), axis=1)
+        move.append(m)
+        speed.append(m / np.diff(np.asarray(r.times_s, float)))
+        area.append(np.asarray(r.areas_mm2, float))
+    area_all = np.concatenate(area)
+    err = area_all - true_area_mm2
+    out = {
+        "images": int(len(area_all)),
+        "relative_movement_mm": statistics(np.concatenate(move)),
+        "relative_speed_mm_s": statistics(np.concatenate(speed)),
+        "area_mm2": statistics(area_all),
+        "area_error_mm2": statistics(err),
+        "area_error_percent": statistics(100 * err / true_area_mm2),
+    }
+    worst = int(np.nanargmax(np.abs(err)))
+    out["area_mm2"]["worst"] = float(area_all[worst])
+    out["area_error_mm2"]["worst"] = float(abs(err[worst]))
+    out["area_error_percent"]["worst"] = float(100 * abs(err[worst]) / true_area_mm2)
+    return out
