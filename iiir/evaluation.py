@@ -28,6 +28,14 @@ def is_success(row: dict[str, Any]) -> bool:
     )
 
 
+def _scans(part: Part, seeds: Iterable[int], scanner: ScannerModel):
+    """Yield (seed, scan, points in the scanner frame, per-point noise or None) per seed."""
+    for seed in seeds:
+        scan = scan_part(part, seed=seed, scanner=scanner)
+        pts = scan.points_in_scanner
+        yield seed, scan, pts, scanner.depth_noise(pts) if scanner.noise_mm.max() > 0 else None
+
+
 def registration_trials(
     part: Part,
     methods: Sequence[str],
@@ -44,10 +52,7 @@ def registration_trials(
     scanner = scanner or ScannerModel()
     model = model or Model.from_part(part)
     rows = []
-    for seed in seeds:
-        scan = scan_part(part, seed=seed, scanner=scanner)
-        pts = scan.points_in_scanner
-        noise = scanner.depth_noise(pts) if scanner.noise_mm.max() > 0 else None
+    for seed, scan, pts, noise in _scans(part, seeds, scanner):
         for method in methods:
             res = register(
                 model,
@@ -145,16 +150,8 @@ def normal_trials(
     scanner = scanner or ScannerModel()
     model = model or Model.from_part(part)
     rows = []
-    for seed in seeds:
-        scan = scan_part(part, seed=seed, scanner=scanner)
-        pts = scan.points_in_scanner
-        res = register(
-            model,
-            pts,
-            "prior",
-            viewpoint=scan.viewpoints_in_scanner,
-            noise_mm=scanner.depth_noise(pts) if scanner.noise_mm.max() > 0 else None,
-        )
+    for seed, scan, pts, sigma in _scans(part, seeds, scanner):
+        res = register(model, pts, "prior", viewpoint=scan.viewpoints_in_scanner, noise_mm=sigma)
         truth = carry_normal(scan.model2scanner, part.normal_in_model)
         p_t = carry_target(res.model2scanner, part.target_in_model)
         carried = carry_normal(res.model2scanner, part.normal_in_model)

@@ -6,19 +6,12 @@ import sys
 
 import numpy as np
 import pytest
+from cli_helpers import run
 
 from iiir import calibration as cal
 from iiir.cli import main
 
 HEADER = ",".join(cal.PAIR_COLUMNS)
-
-
-def run(argv):
-    """The exit status of ``iiir ARGV``, whether main returns it or argparse exits."""
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return exc.code
 
 
 @pytest.fixture(scope="module")

@@ -4,17 +4,16 @@ import json
 
 import numpy as np
 import pytest
+from cli_helpers import run
 
 from iiir.calibration import Calibration, CalibrationTwin, calibrate
-from iiir.cli import main
 from iiir.parts import PARTS_DIR
 
 
-def run(argv):
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return exc.code
+def plan_cli(part, scan, cal, *extra):
+    """Exit status of ``iiir plan`` of PART (None: ``--model FILE`` is in EXTRA)."""
+    argv = ["plan", "--scan", str(scan), "--calibration", str(cal), *map(str, extra)]
+    return run(argv if part is None else [*argv, "--part", part])
 
 
 @pytest.fixture(scope="module")
@@ -34,23 +33,7 @@ def test_plan_writes_the_documented_json(setup, capsys):
     d, cal, scan, _ = setup
     out = d / "plan.json"
     capsys.readouterr()
-    code = run(
-        [
-            "plan",
-            "--part",
-            "plate",
-            "--scan",
-            str(scan),
-            "--calibration",
-            str(cal),
-            "--x-range",
-            "-300,300",
-            "--dt",
-            "0.5",
-            "--out",
-            str(out),
-        ]
-    )
+    code = plan_cli("plate", scan, cal, "--x-range", "-300,300", "--dt", "0.5", "--out", out)
     plan = json.loads(out.read_text())
     assert json.loads(capsys.readouterr().out) == plan
     assert code == 0 and plan["status"] == "ok"
@@ -84,22 +67,7 @@ def test_plan_writes_the_documented_json(setup, capsys):
 def test_plan_of_a_symmetric_part_exits_1(setup, tmp_path):
     d, cal, _, box = setup
     out = tmp_path / "plan.json"
-    assert (
-        run(
-            [
-                "plan",
-                "--part",
-                "box",
-                "--scan",
-                str(box),
-                "--calibration",
-                str(cal),
-                "--out",
-                str(out),
-            ]
-        )
-        == 1
-    )
+    assert plan_cli("box", box, cal, "--out", out) == 1
     assert json.loads(out.read_text())["status"] == "registration_ambiguous"
 
 
@@ -111,22 +79,7 @@ def test_plan_the_robot_cannot_follow_exits_1(setup, tmp_path):
     far_path = tmp_path / "far.json"
     Calibration(far.method, T, far.n, far.residuals_mm).save(far_path)
     out = tmp_path / "plan.json"
-    assert (
-        run(
-            [
-                "plan",
-                "--part",
-                "plate",
-                "--scan",
-                str(scan),
-                "--calibration",
-                str(far_path),
-                "--out",
-                str(out),
-            ]
-        )
-        == 1
-    )
+    assert plan_cli("plate", scan, far_path, "--out", out) == 1
     plan = json.loads(out.read_text())
     assert plan["status"] == "unreachable" and plan["robot_window"]["status"] == "empty"
 
@@ -144,19 +97,9 @@ def test_plan_the_robot_cannot_follow_exits_1(setup, tmp_path):
 )
 def test_plan_bad_input_exits_2(setup, tmp_path, capsys, extra, message):
     d, cal, scan, _ = setup
-    argv = [
-        "plan",
-        "--scan",
-        str(scan),
-        "--calibration",
-        str(cal),
-        "--out",
-        str(tmp_path / "p.json"),
-    ]
-    if "--part" not in extra:
-        argv += ["--part", "plate"]
+    part = None if "--part" in extra else "plate"
     capsys.readouterr()
-    assert run(argv + extra) == 2
+    assert plan_cli(part, scan, cal, "--out", tmp_path / "p.json", *extra) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and "Traceback" not in err
     assert not (tmp_path / "p.json").exists()
@@ -166,33 +109,7 @@ def test_plan_model_without_spec_and_missing_files(setup, tmp_path, capsys):
     d, cal, scan, _ = setup
     mesh = tmp_path / "m.ply"
     mesh.write_bytes((PARTS_DIR / "plate" / "plate.ply").read_bytes())
-    assert run(["plan", "--model", str(mesh), "--scan", str(scan), "--calibration", str(cal)]) == 2
+    assert plan_cli(None, scan, cal, "--model", mesh) == 2
     assert "part.json" in capsys.readouterr().err
-    assert (
-        run(
-            [
-                "plan",
-                "--part",
-                "plate",
-                "--scan",
-                str(tmp_path / "none.ply"),
-                "--calibration",
-                str(cal),
-            ]
-        )
-        == 2
-    )
-    assert (
-        run(
-            [
-                "plan",
-                "--part",
-                "plate",
-                "--scan",
-                str(scan),
-                "--calibration",
-                str(tmp_path / "none.json"),
-            ]
-        )
-        == 2
-    )
+    assert plan_cli("plate", tmp_path / "none.ply", cal) == 2
+    assert plan_cli("plate", scan, tmp_path / "none.json") == 2

@@ -6,17 +6,10 @@ import sys
 
 import numpy as np
 import pytest
+from cli_helpers import run
 
-from iiir.cli import main
 from iiir.parts import load_part
 from iiir.registration import Model, pose_errors
-
-
-def run(argv):
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return exc.code
 
 
 def test_parts_lists_the_library(capsys):
