@@ -22,7 +22,15 @@ from .registration import Model, RegistrationResult, register
 from .robot import Robot
 from .scanner import ScannerModel, belt2scanner
 from .targeting import Target, locate_target
-from .timing import Window, approach_time, box_window, carried_poses, robot_window, window_times
+from .timing import (
+    Window,
+    approach_time,
+    box_window,
+    carried_poses,
+    robot_window,
+    unit_direction,
+    window_times,
+)
 
 #: The twin's nominal working range of the camera's X in R (mm), the paper's
 #: [P_x,min, P_x,max] when none is given: the middle of the IRB 2400's reach
@@ -101,13 +109,6 @@ class Plan:
         return out
 
 
-def _direction(direction) -> np.ndarray:
-    d = np.asarray(direction, dtype=float).reshape(-1)
-    if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
-        raise ValueError(f"the belt direction must be a non-zero 3-vector, got {direction}")
-    return d / np.linalg.norm(d)
-
-
 def plan_inspection(
     part: Part,
     scan_points: np.ndarray,
@@ -148,7 +149,7 @@ def plan_inspection(
     """
     if not (np.isfinite(speed_mm_s) and speed_mm_s > 0):
         raise ValueError(f"the belt speed must be positive, got {speed_mm_s}")
-    d = _direction(direction)
+    d = unit_direction(direction)
     robot = robot or Robot()
     scanner = scanner or ScannerModel()
     model = model or Model.from_part(part)

@@ -58,10 +58,11 @@ class Window:
         }
 
 
-def _unit(direction) -> np.ndarray:
+def unit_direction(direction) -> np.ndarray:
+    """The belt direction as a unit 3-vector; ValueError for a zero or malformed one."""
     d = np.asarray(direction, dtype=float).reshape(-1)
     if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
-        raise ValueError(f"direction must be a non-zero 3-vector, got {direction}")
+        raise ValueError(f"the belt direction must be a non-zero 3-vector, got {direction}")
     return d / np.linalg.norm(d)
 
 
@@ -88,7 +89,7 @@ def box_window(
         raise ValueError(f"the x range must be two increasing numbers, got {x_range_mm}")
     if not (np.isfinite(speed_mm_s) and speed_mm_s > 0):
         raise ValueError(f"the belt speed must be positive, got {speed_mm_s}")
-    d = _unit(direction)
+    d = unit_direction(direction)
     vx = speed_mm_s * d[0]
     detail = {"x_range_mm": [lo, hi], "camera_x0_mm": x0}
     if abs(vx) < 1e-12:
@@ -135,7 +136,7 @@ def robot_window(
     feasible samples containing the best-conditioned reachable one.
     """
     t = np.arange(0.0, horizon_s + 1e-9, step_s)
-    d = _unit(direction)
+    d = unit_direction(direction)
     poses = carried_poses(camera2robot_t0, t, speed_mm_s, d)
     span = robot.reachable_span(poses, "camera", velocity_mm_s=speed_mm_s * d)
     detail = {"step_s": step_s, "horizon_s": horizon_s}
