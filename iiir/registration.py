@@ -88,13 +88,20 @@ METHODS = ("paper", "fast", "prior")
 
 @dataclass(frozen=True, eq=False)
 class Model:
-    """A registration model: surface samples with normals, and the mesh when there is one."""
+    """A registration model: surface samples with normals, and the mesh when there is one.
+
+    Samples given without normals get them estimated (PCA, turned outward).
+    """
 
     name: str
     points: np.ndarray  # (N, 3) mm, model frame
-    normals: np.ndarray | None
+    normals: np.ndarray | None = None  # (N, 3) unit; estimated when not given
     mesh: tuple[np.ndarray, np.ndarray] | None = None
     part: Part | None = None
+
+    def __post_init__(self):
+        if self.normals is None:
+            object.__setattr__(self, "normals", outward_normals(self.points))
 
     @classmethod
     def from_part(cls, part: Part, spacing_mm: float = 1.0) -> Model:
@@ -145,8 +152,7 @@ class Model:
         key = f"cov{spacing_mm}"
         if key not in c:
             idx = _voxel_indices(self.points, spacing_mm)
-            nrm = self.normals[idx] if self.normals is not None else None
-            c[key] = (self.points[idx], nrm)
+            c[key] = (self.points[idx], self.normals[idx])
         return c[key]
 
     def distance(self, points_in_model: np.ndarray) -> np.ndarray:
@@ -204,8 +210,23 @@ def load_model(path_or_name: str | Path, spacing_mm: float = 1.0) -> Model:
     if len(pts) == 0:
         raise ValueError(f"model {p} is unreadable or empty")
     check_points(pts, f"model {p}")
+    if len(pts) < 3:
+        raise ValueError(f"model {p} has {len(pts)} points; a model needs a surface")
     normals = np.asarray(pcd.normals).copy() if pcd.has_normals() else None
     return Model(p.stem, pts.copy(), normals)
+
+
+def outward_normals(points: np.ndarray) -> np.ndarray:
+    """Normals of model samples that came without: PCA over ~4 point spacings (Open3D), turned
+    away from the centroid (a part seen from outside). A consistent-tangent-plane pass is more
+    exact on deep concavities but minutes slower on a 40k-point model."""
+    pts = np.asarray(points, dtype=float)
+    spacing = float(np.median(cKDTree(pts).query(pts, k=2)[0][:, 1]))
+    pcd = to_cloud(pts)
+    radius = 4.0 * max(spacing, 1e-6)
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
+    pcd.orient_normals_towards_camera_location(pts.mean(axis=0))
+    return -np.asarray(pcd.normals)
 
 
 # --------------------------------------------------------------------------- Eq. (7)
@@ -337,12 +358,7 @@ def _model_cloud(model: Model, spacing_mm: float) -> o3d.geometry.PointCloud:
     key = f"cloud{spacing_mm}"
     if key not in c:
         pts, nrm = model.coverage_samples(spacing_mm)
-        cloud = to_cloud(pts, nrm)
-        if nrm is None:
-            cloud.estimate_normals(
-                o3d.geometry.KDTreeSearchParamHybrid(radius=4 * spacing_mm, max_nn=30)
-            )
-        c[key] = cloud
+        c[key] = to_cloud(pts, nrm)
     return c[key]
 
 
@@ -725,8 +741,7 @@ def pose_std(
     else:
         p = apply_transform(invert_transform(T), pts)
         dist, idx = model.tree().query(p)
-        nrm = np.asarray(_model_cloud(model, 1.0).normals) if model.normals is None else None
-        nrm = model.normals[idx] if model.normals is not None else nrm[idx]
+        nrm = model.normals[idx]
         sigma = max(1.4826 * float(np.median(dist)), 0.02)
         inl = dist < 3 * sigma
         J = np.hstack([np.cross(p[inl] - model.centroid, nrm[inl]), nrm[inl]])
@@ -828,7 +843,7 @@ def _belt_starts(model, scan_points, voxel_size, belt2scanner, keep=3, screen=5)
         for yaw in np.arange(0.0, 360.0, YAW_STEP_DEG):
             R = Rotation.from_euler("z", yaw, degrees=True).as_matrix() @ pose.model2rest[:3, :3]
             # put the middle of what the scanner would see of the part over the scan's middle
-            up = samples if normals is None else samples[(normals @ R.T)[:, 2] > 0.17]
+            up = samples[(normals @ R.T)[:, 2] > 0.17]
             seen = np.median(up @ R.T, axis=0)[:2] if len(up) else np.zeros(2)
             T = make_transform(R, [*(centre - seen), 0.0])
             model2belt = T @ make_transform(np.eye(3), [0.0, 0.0, pose.model2rest[2, 3]])

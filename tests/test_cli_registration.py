@@ -55,14 +55,34 @@ def test_register_the_wrong_part_exits_1_with_json(plate_scan, tmp_path):
     assert json.loads(out.read_text())["status"] == "failed"
 
 
-def test_register_a_mesh_file_as_model(plate_scan, tmp_path):
+def _errors_against_truth(result_path, scan_path):
+    result = json.loads(result_path.read_text())
+    truth = json.loads(scan_path.with_name(scan_path.stem + ".truth.json").read_text())
+    model = Model.from_part(load_part("plate"))
+    e = pose_errors(np.array(result["model2scanner"]), np.array(truth["model2scanner"]), model)
+    return result["status"], e
+
+
+@pytest.mark.parametrize("method", ["prior", "fast"])
+def test_register_a_mesh_file_as_model(plate_scan, tmp_path, method):
     from iiir.parts import PARTS_DIR
 
     out = tmp_path / "reg.json"
-    code = run(
-        ["register", str(PARTS_DIR / "plate" / "plate.ply"), str(plate_scan), "--out", str(out)]
-    )
-    assert code in (0, 1) and json.loads(out.read_text())["status"] in ("ok", "ambiguous", "failed")
+    mesh = PARTS_DIR / "plate" / "plate.ply"
+    assert run(["register", str(mesh), str(plate_scan), "--method", method, "--out", str(out)]) == 0
+    status, e = _errors_against_truth(out, plate_scan)
+    assert status == "ok" and e["rotation_deg"] < 0.6 and e["translation_mm"] < 0.6
+
+
+@pytest.mark.parametrize("method", ["prior", "fast"])
+def test_register_a_point_cloud_without_normals_as_model(plate_scan, tmp_path, method):
+    """A bare XYZ model (no mesh, no normals): normals are estimated and the pose comes back."""
+    xyz = tmp_path / "plate_model.xyz"
+    np.savetxt(xyz, Model.from_part(load_part("plate")).points, fmt="%.4f")
+    out = tmp_path / "reg.json"
+    assert run(["register", str(xyz), str(plate_scan), "--method", method, "--out", str(out)]) == 0
+    status, e = _errors_against_truth(out, plate_scan)
+    assert status == "ok" and e["rotation_deg"] < 0.8 and e["translation_mm"] < 0.8
 
 
 @pytest.mark.parametrize(
@@ -101,3 +121,12 @@ def test_console_script_help():
             [sys.executable, "-m", "iiir.cli", cmd, "--help"], capture_output=True, text=True
         )
         assert proc.returncode == 0 and "usage" in proc.stdout
+
+
+def test_register_a_two_point_model_exits_2(plate_scan, tmp_path, capsys):
+    xyz = tmp_path / "tiny.xyz"
+    xyz.write_text("0 0 0\n1 0 0\n")
+    capsys.readouterr()
+    assert run(["register", str(xyz), str(plate_scan)]) == 2
+    err = capsys.readouterr().err
+    assert "needs a surface" in err and err.count("\n") == 1
