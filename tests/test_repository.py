@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,15 @@ def test_notebooks_are_committed_without_outputs(path):
         if cell["cell_type"] == "code":
             assert not cell.get("outputs"), f"{path.name} has outputs"
             assert cell.get("execution_count") is None, f"{path.name} has execution counts"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebooks_record_their_numbers_under_their_own_name(path):
+    """SUMMARY.md links each section to the notebook named in its record."""
+    cells = json.loads(path.read_text())["cells"]
+    code = "".join("".join(c["source"]) for c in cells if c["cell_type"] == "code")
+    names = re.findall(r"report\.record\(\s*\"([^\"]+)\"", code)
+    assert names == [path.stem], f"{path.name} records {names}"
 
 
 def _checksums():
