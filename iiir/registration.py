@@ -17,7 +17,8 @@ verification stage:
     face (x, y from the scan's centroid) and refined by the same multi-scale ICP.
 
 Verification: every candidate pose (plus, for the best one, its turns by 90
-and 180 degrees about the model's principal axes) is refined and scored by a
+and 180 degrees about the model's principal axes, for ``prior`` those that
+rest on the belt) is refined and scored by a
 truncated two-way residual: scan points to the model surface, and the model
 surface the scanner should see at that pose to the scan. The status is
 ``failed`` when the best pose leaves too much of either unexplained,
@@ -57,9 +58,15 @@ FEATURE_RADIUS_FACTOR = 5.0
 RANSAC_DISTANCE_FACTOR = 1.5
 ICP_DISTANCE_FACTOR = 0.4  # Open3D tutorial's refinement distance
 RANSAC_ITERATIONS, RANSAC_CONFIDENCE = 100_000, 0.999
-#: Status thresholds: share of scan points explained (fitness), share of the
-#: model surface the scanner should see that the scan covers (coverage).
+#: Status thresholds: share of scan points within 3 noise stds of the model (fitness), share
+#: of the model surface the scanner should see that the scan covers (coverage).
 MIN_FITNESS, MIN_COVERAGE = 0.8, 0.9
+#: The fitness threshold when the scanner's noise is known: its residuals must then follow
+#: it, and a right pose leaves out only 0.3 % (Gaussian) plus the outliers that survive
+#: cleaning, while a wrong pose that mostly fits leaves out its misfit (4 % for a turned
+#: bracket). With the noise estimated from the scan, the heavier tails of a real scanner
+#: against a reconstructed mesh (3-5 % on the bunny) leave only ``MIN_FITNESS``.
+MIN_FITNESS_KNOWN_NOISE = 0.98
 #: The belt prior's tolerances: a pose rests on the belt when its lowest point is within
 #: this height of the belt (mm) and its resting face within this tilt of level (deg).
 BELT_HEIGHT_TOL_MM, BELT_TILT_TOL_DEG = 5.0, 3.0
@@ -778,8 +785,9 @@ def decide(
             f"residuals of {sigma:.2f} mm are {sigma / noise_mm:.1f} times the scanner's "
             f"noise ({noise_mm:.2f} mm): the model does not match the scan"
         )
-    if own.fitness < MIN_FITNESS:
-        return "failed", f"only {own.fitness:.0%} of the scan lies on the model"
+    min_fitness = MIN_FITNESS if noise_mm is None else MIN_FITNESS_KNOWN_NOISE
+    if own.fitness < min_fitness:
+        return "failed", f"only {own.fitness:.1%} of the scan lies on the model"
     if own.coverage < MIN_COVERAGE:
         return "failed", f"the scan covers only {own.coverage:.0%} of the visible model"
     if own is not best and own.likelihood_ratio >= AMBIGUITY_LR:
@@ -932,7 +940,20 @@ def register(
     if noise_mm is not None and not (np.isfinite(noise_mm) and noise_mm > 0):
         raise ValueError(f"noise_mm must be a positive number, got {noise_mm}")
     candidates, sigma = _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose, noise_mm)
-    if method != "prior" and candidates[0].model2scanner is not base:
+    if method == "prior":
+        # the belt-resting turns of the winner: a near-symmetric twin of it is the pose it is
+        # most easily confused with, and a refinement from the sweep's start may have stalled
+        # short of that twin's optimum
+        best = candidates[0].model2scanner
+        turns = [
+            best @ R
+            for R in principal_turns(model, (90.0, 180.0, 270.0))
+            if rests_on_belt(model, best @ R, belt2scanner)
+        ]
+        if turns:
+            again = [c.model2scanner for c in candidates[:4]] + turns
+            candidates, sigma = _settle(model, pts, again, voxel_size, viewpoint, None, noise_mm)
+    elif candidates[0].model2scanner is not base:
         # a probe won: probe around the winner too, once
         best = candidates[0].model2scanner
         again = [c.model2scanner for c in candidates[:4]] + _turned(model, pts, best, voxel_size)

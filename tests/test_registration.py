@@ -90,6 +90,30 @@ def test_symmetric_box_is_ambiguous_and_lists_the_turned_pose(models):
 
 
 @pytest.mark.parametrize(
+    "name, seed, method, finds_truth",
+    [("panel", 120, "prior", True), ("panel", 127, "prior", True), ("bracket", 111, "fast", False)],
+)
+def test_a_near_symmetric_twin_is_never_passed_as_ok(models, name, seed, method, finds_truth):
+    """Scans on which a turned twin of the truth once came back ok: the panel's 1.5 mm boss is
+    below its noise, the bracket's twin explained 96 % of the scan (FGR never finds the
+    truth there). An ok must be the right pose; the belt prior must list the right one."""
+    part = load_part(name)
+    scan = scan_part(part, seed=seed)
+    model = _model(models, name)
+    res = _register(model, scan, method, seed=seed)
+    errs = [
+        pose_errors(c.model2scanner, scan.model2scanner, model, part.target_in_model)
+        for c in res.candidates
+    ]
+    if finds_truth:
+        assert min(e["rotation_deg"] for e in errs) < 2.0
+    if res.status == "ok":
+        assert errs[0]["rotation_deg"] < 2.0 and errs[0]["target_mm"] < 2.0, res.reason
+    else:
+        assert errs[0]["rotation_deg"] > 2.0 or res.status == "ambiguous", res.reason
+
+
+@pytest.mark.parametrize(
     "scanned, model",
     [("bracket", "housing"), ("plate", "panel"), ("box", "bracket"), ("housing", "notched_block")],
 )
