@@ -223,8 +223,8 @@ def plan_inspection(
 #: The image interval of the paper (s), and the control/camera rate of the twin (Hz).
 IMAGE_INTERVAL_S = paper.IMAGE_INTERVAL_S
 CONTROL_RATE_HZ = 60.0
-#: The improved method's visual servo: it measures the mark in every other camera frame
-#: (30 Hz), its command changes two frames later, with this gain per update, and the
+#: The improved method's visual servo: it measures the mark in every camera frame
+#: (60 Hz), its command changes one frame later, with these gains per update, and the
 #: centroid of a measurement carries this noise (mm; the improved centroid's on the
 #: twin's images, tests/test_inspection.py).
 FEEDBACK_RATE_HZ = 60.0
@@ -329,7 +329,7 @@ def _visual_servo(
     delay,
     progress=False,
 ):
-    """Hold the mark where the first frame saw it: an integral visual servo at 30 Hz.
+    """Hold the mark where the first frame saw it: an integral visual servo at 60 Hz.
 
     At each feedback frame the mark's position in the camera (the true one
     plus the centroid's measurement noise: the camera frames between the

@@ -660,10 +660,10 @@ def principal_turns(model: Model, angles=(90.0, 180.0, 270.0, -20.0, -10.0, 10.0
     return turns
 
 
-def _score(model, scan_points, tree, T, viewpoint):
+def _score(model, scan_points, tree, T, viewpoint, sample_mm=2.0):
     d = model.distance(apply_transform(invert_transform(T), scan_points))
-    vis = _visible_samples(model, T, viewpoint)[0]
-    e = tree.query(vis)[0] if len(vis) else np.zeros(0)
+    vis = _visible_samples(model, T, viewpoint, sample_mm)[0]
+    e = tree.query(vis, workers=-1)[0] if len(vis) else np.zeros(0)
     return d, e
 
 
@@ -675,6 +675,8 @@ def verify(
     keep: np.ndarray | None = None,
     max_points: int = 10000,
     noise_mm: float | None = None,
+    scores: dict | None = None,
+    sample_mm: float = 2.0,
 ) -> tuple[list[Candidate], float]:
     """Score pose hypotheses against the scan: candidates (distinct, best first) and the noise.
 
@@ -685,12 +687,21 @@ def verify(
     the hypothesis that fits best. The estimate is returned either way. The
     likelihood ratio of a candidate against the best is N (cost - best) / sigma^2.
     Near-duplicate poses are merged (the better kept), except the pose ``keep``
-    (identity), which always stays in the list as its own candidate.
+    (identity), which always stays in the list as its own candidate. ``scores``
+    (a dict, for calls on one scan and one ``max_points``) keeps each pose's
+    residuals, by identity, so that a pose scored once is not scored again.
+    ``sample_mm`` spaces the model samples checked for coverage (coarser for a
+    quick screen).
     """
     tree = cKDTree(scan_points)  # the whole scan, for coverage
     spacing = float(np.median(tree.query(_subsample(scan_points, 500, 1), k=2)[0][:, 1]))
     scan_points = _subsample(scan_points, max_points)
-    res = [(T, *_score(model, scan_points, tree, T, viewpoint)) for T in poses]
+    scores = {} if scores is None else scores
+    res = []
+    for T in poses:
+        if id(T) not in scores:  # the pose itself is kept with its residuals: its id stays its own
+            scores[id(T)] = (T, *_score(model, scan_points, tree, T, viewpoint, sample_mm))
+        res.append(scores[id(T)])
     sigma = max(min(1.4826 * float(np.median(d)) for _, d, _ in res), 0.02)
     gate = 3.0 * (sigma if noise_mm is None else noise_mm)
     cover = gate + 2.0 * spacing  # a covered sample has a scan point within the noise and spacing
@@ -939,25 +950,21 @@ def register(
         hypotheses = [base, *_turned(model, pts, base, voxel_size)]
     if noise_mm is not None and not (np.isfinite(noise_mm) and noise_mm > 0):
         raise ValueError(f"noise_mm must be a positive number, got {noise_mm}")
-    candidates, sigma = _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose, noise_mm)
+    scores: dict = {}
+    candidates, sigma = _settle(
+        model, pts, hypotheses, voxel_size, viewpoint, own_pose, noise_mm, scores
+    )
     if method == "prior":
-        # the belt-resting turns of the winner: a near-symmetric twin of it is the pose it is
-        # most easily confused with, and a refinement from the sweep's start may have stalled
-        # short of that twin's optimum
-        best = candidates[0].model2scanner
-        turns = [
-            best @ R
-            for R in principal_turns(model, (90.0, 180.0, 270.0))
-            if rests_on_belt(model, best @ R, belt2scanner)
-        ]
-        if turns:
-            again = [c.model2scanner for c in candidates[:4]] + turns
-            candidates, sigma = _settle(model, pts, again, voxel_size, viewpoint, None, noise_mm)
+        candidates, sigma = _settle_turns(
+            model, pts, candidates, sigma, belt2scanner, voxel_size, viewpoint, noise_mm, scores
+        )
     elif candidates[0].model2scanner is not base:
         # a probe won: probe around the winner too, once
         best = candidates[0].model2scanner
         again = [c.model2scanner for c in candidates[:4]] + _turned(model, pts, best, voxel_size)
-        candidates, sigma = _settle(model, pts, again, voxel_size, viewpoint, own_pose, noise_mm)
+        candidates, sigma = _settle(
+            model, pts, again, voxel_size, viewpoint, own_pose, noise_mm, scores
+        )
     if method == "prior":
         resting = [c for c in candidates if rests_on_belt(model, c.model2scanner, belt2scanner)]
         if not resting:
@@ -1025,27 +1032,72 @@ def rests_on_belt(model: Model, model2scanner: np.ndarray, belt2scanner: np.ndar
     return bool(np.max(-down[2]) > np.cos(np.radians(BELT_TILT_TOL_DEG)))
 
 
-def _settle(model, pts, hypotheses, voxel_size, viewpoint, own_pose=None, noise_mm=None):
+def _coarse(model, pts, T, voxel_size, viewpoint):
+    """The coarse stage: a few surface iterations on a sparse scan (mesh), else coarse ICP."""
+    if model.mesh is not None:
+        return refine_surface(model, pts, T, viewpoint, 5, outline=False, max_points=800)[0]
+    return refine_icp(model, pts, T, voxel_size, (1.0,), 15)
+
+
+def _settle(
+    model, pts, hypotheses, voxel_size, viewpoint, own_pose=None, noise_mm=None, scores=None
+):
     """Align every hypothesis coarsely, score them, refine the contenders finely, score again.
 
     Contenders are the three best hypotheses and any within three times the
-    ambiguity margin of the best (four at most); ``own_pose`` (a method's own
-    answer) is kept as it is, to be graded.
+    ambiguity margin of the best (four at most; with three hypotheses or fewer,
+    all of them, unscreened); ``own_pose`` (a method's own
+    answer) is kept as it is, to be graded. ``scores`` caches the final scores
+    (see :func:`verify`).
     """
-    if model.mesh is not None:
-        coarse = [
-            refine_surface(model, pts, T, viewpoint, 5, outline=False, max_points=800)[0]
-            for T in hypotheses
-        ]
+    if len(hypotheses) <= 3:
+        contenders, rest = list(hypotheses), []  # all would contend: no screen
     else:
-        coarse = [refine_icp(model, pts, T, voxel_size, (1.0,), 15) for T in hypotheses]
-    cands, _ = verify(model, pts, coarse, viewpoint, max_points=1000, noise_mm=noise_mm)
-    close = [i for i, c in enumerate(cands) if i < 3 or c.likelihood_ratio < 3 * AMBIGUITY_LR]
-    contenders = [cands[i].model2scanner for i in close[:4]]
-    rest = [c.model2scanner for i, c in enumerate(cands) if i not in close[:4]]
+        coarse = [_coarse(model, pts, T, voxel_size, viewpoint) for T in hypotheses]
+        cands, _ = verify(
+            model, pts, coarse, viewpoint, max_points=1000, noise_mm=noise_mm, sample_mm=4.0
+        )
+        close = [i for i, c in enumerate(cands) if i < 3 or c.likelihood_ratio < 3 * AMBIGUITY_LR]
+        contenders = [cands[i].model2scanner for i in close[:4]]
+        rest = [c.model2scanner for i, c in enumerate(cands) if i not in close[:4]]
     fine = [refine(model, pts, T, voxel_size, viewpoint) for T in contenders]
     poses = fine + rest + ([own_pose] if own_pose is not None else [])
-    return verify(model, pts, poses, viewpoint, keep=own_pose, noise_mm=noise_mm)
+    return verify(model, pts, poses, viewpoint, keep=own_pose, noise_mm=noise_mm, scores=scores)
+
+
+def _settle_turns(
+    model, pts, candidates, sigma, belt2scanner, voxel_size, viewpoint, noise_mm, scores
+):
+    """Settle the belt-resting principal turns of the winner beside the candidates.
+
+    A near-symmetric twin of the winner is the pose it is most easily confused
+    with, and a refinement from the belt sweep's start may have stalled short
+    of that twin's optimum. Each turn is aligned coarsely and scored against
+    the winner on a sparse scan; those within three times the ambiguity
+    margin are refined finely and join the candidates (scored again, the
+    earlier ones from ``scores``).
+    """
+    best = candidates[0].model2scanner
+    turns = [
+        _coarse(model, pts, best @ R, voxel_size, viewpoint)
+        for R in principal_turns(model, (90.0, 180.0, 270.0))
+        if rests_on_belt(model, best @ R, belt2scanner)
+    ]
+    if not turns:
+        return candidates, sigma
+    cheap, _ = verify(
+        model, pts, [best, *turns], viewpoint, max_points=1000, noise_mm=noise_mm, sample_mm=4.0
+    )
+    rivals = [
+        c.model2scanner
+        for c in cheap
+        if c.model2scanner is not best and c.likelihood_ratio < 3 * AMBIGUITY_LR
+    ]
+    if not rivals:
+        return candidates, sigma
+    fine = [refine(model, pts, T, voxel_size, viewpoint) for T in rivals]
+    poses = [c.model2scanner for c in candidates] + fine
+    return verify(model, pts, poses, viewpoint, noise_mm=noise_mm, scores=scores)
 
 
 def pose_errors(
