@@ -18,9 +18,11 @@ verification stage:
 
 Verification: every candidate pose (plus, for the best one, its turns by 90
 and 180 degrees about the model's principal axes, for ``prior`` those that
-rest on the belt) is refined and scored by a
-truncated two-way residual: scan points to the model surface, and the model
-surface the scanner should see at that pose to the scan. The status is
+rest on the belt) is aligned coarsely and screened on a sparse scan; those
+the screen cannot tell from the best are refined and scored on the whole
+scan. The score is a truncated two-way residual: scan points to the model
+surface, and the model surface the scanner should see at that pose to the
+scan. The status is
 ``failed`` when the best pose leaves too much of either unexplained,
 ``ambiguous`` when a clearly different pose explains the scan as well (within
 a likelihood-ratio margin) or the scan does not pin the pose down, and ``ok``
@@ -663,7 +665,7 @@ def principal_turns(model: Model, angles=(90.0, 180.0, 270.0, -20.0, -10.0, 10.0
 def _score(model, scan_points, tree, T, viewpoint, sample_mm=2.0):
     d = model.distance(apply_transform(invert_transform(T), scan_points))
     vis = _visible_samples(model, T, viewpoint, sample_mm)[0]
-    e = tree.query(vis, workers=-1)[0] if len(vis) else np.zeros(0)
+    e = tree.query(vis)[0] if len(vis) else np.zeros(0)
     return d, e
 
 
@@ -857,7 +859,7 @@ def _belt_starts(model, scan_points, voxel_size, belt2scanner, keep=3, screen=5)
     screen_in_belt = apply_transform(invert_transform(belt2scanner), screen_pts)
     gate = 2.0 * voxel_size
     samples, normals = model.coverage_samples(4.0)
-    scored = []
+    starts = []
     for face, pose in enumerate(model.stable_poses()):
         for yaw in np.arange(0.0, 360.0, YAW_STEP_DEG):
             R = Rotation.from_euler("z", yaw, degrees=True).as_matrix() @ pose.model2rest[:3, :3]
@@ -865,12 +867,15 @@ def _belt_starts(model, scan_points, voxel_size, belt2scanner, keep=3, screen=5)
             up = samples[(normals @ R.T)[:, 2] > 0.17]
             seen = np.median(up @ R.T, axis=0)[:2] if len(up) else np.zeros(2)
             T = make_transform(R, [*(centre - seen), 0.0])
-            model2belt = T @ make_transform(np.eye(3), [0.0, 0.0, pose.model2rest[2, 3]])
-            d = model.distance(apply_transform(invert_transform(model2belt), screen_in_belt))
-            scored.append((float(np.mean(np.minimum(d, gate) ** 2)), face, yaw, model2belt))
-    scored.sort(key=lambda c: c[0])
+            starts.append((face, yaw, T @ make_transform(np.eye(3), [0, 0, pose.model2rest[2, 3]])))
+    # one distance query for the whole sweep
+    d = model.distance(
+        np.concatenate([apply_transform(invert_transform(T), screen_in_belt) for *_, T in starts])
+    ).reshape(len(starts), -1)
+    costs = np.mean(np.minimum(d, gate) ** 2, axis=1)
+    scored = [starts[i] for i in np.argsort(costs, kind="stable")]
     picked: list[tuple[int, float, np.ndarray]] = []
-    for _, face, yaw, model2belt in scored:
+    for face, yaw, model2belt in scored:
         if all(f != face or abs((yaw - y + 180.0) % 360.0 - 180.0) >= 15.0 for f, y, _ in picked):
             picked.append((face, yaw, model2belt))
         if len(picked) == screen:
@@ -951,8 +956,18 @@ def register(
     if noise_mm is not None and not (np.isfinite(noise_mm) and noise_mm > 0):
         raise ValueError(f"noise_mm must be a positive number, got {noise_mm}")
     scores: dict = {}
+    # the belt prior's starts are aligned and scored already, and its winner's turns are
+    # checked below: only the starts that the screen cannot tell from the best are refined
     candidates, sigma = _settle(
-        model, pts, hypotheses, voxel_size, viewpoint, own_pose, noise_mm, scores
+        model,
+        pts,
+        hypotheses,
+        voxel_size,
+        viewpoint,
+        own_pose,
+        noise_mm,
+        scores,
+        keep_best=1 if method == "prior" else 3,
     )
     if method == "prior":
         candidates, sigma = _settle_turns(
@@ -1040,28 +1055,34 @@ def _coarse(model, pts, T, voxel_size, viewpoint):
 
 
 def _settle(
-    model, pts, hypotheses, voxel_size, viewpoint, own_pose=None, noise_mm=None, scores=None
+    model,
+    pts,
+    hypotheses,
+    voxel_size,
+    viewpoint,
+    own_pose=None,
+    noise_mm=None,
+    scores=None,
+    keep_best=3,
 ):
     """Align every hypothesis coarsely, score them, refine the contenders finely, score again.
 
-    Contenders are the three best hypotheses and any within three times the
-    ambiguity margin of the best (four at most; with three hypotheses or fewer,
-    all of them, unscreened); ``own_pose`` (a method's own
-    answer) is kept as it is, to be graded. ``scores`` caches the final scores
-    (see :func:`verify`).
+    Contenders are the ``keep_best`` best hypotheses and any within three
+    times the ambiguity margin of the best (four at most); the others, clearly
+    worse on the screen already, are dropped. ``own_pose`` (a method's own
+    answer) is kept as it is, to be graded. ``scores`` caches the
+    final scores (see :func:`verify`).
     """
-    if len(hypotheses) <= 3:
-        contenders, rest = list(hypotheses), []  # all would contend: no screen
-    else:
-        coarse = [_coarse(model, pts, T, voxel_size, viewpoint) for T in hypotheses]
-        cands, _ = verify(
-            model, pts, coarse, viewpoint, max_points=1000, noise_mm=noise_mm, sample_mm=4.0
-        )
-        close = [i for i, c in enumerate(cands) if i < 3 or c.likelihood_ratio < 3 * AMBIGUITY_LR]
-        contenders = [cands[i].model2scanner for i in close[:4]]
-        rest = [c.model2scanner for i, c in enumerate(cands) if i not in close[:4]]
+    coarse = [_coarse(model, pts, T, voxel_size, viewpoint) for T in hypotheses]
+    cands, _ = verify(
+        model, pts, coarse, viewpoint, max_points=1000, noise_mm=noise_mm, sample_mm=4.0
+    )
+    close = [
+        i for i, c in enumerate(cands) if i < keep_best or c.likelihood_ratio < 3 * AMBIGUITY_LR
+    ]
+    contenders = [cands[i].model2scanner for i in close[:4]]
     fine = [refine(model, pts, T, voxel_size, viewpoint) for T in contenders]
-    poses = fine + rest + ([own_pose] if own_pose is not None else [])
+    poses = fine + ([own_pose] if own_pose is not None else [])
     return verify(model, pts, poses, viewpoint, keep=own_pose, noise_mm=noise_mm, scores=scores)
 
 
