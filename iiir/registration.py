@@ -970,9 +970,27 @@ def register(
         keep_best=1 if method == "prior" else 3,
     )
     if method == "prior":
-        candidates, sigma = _settle_turns(
-            model, pts, candidates, sigma, belt2scanner, voxel_size, viewpoint, noise_mm, scores
-        )
+        # the belt-resting turns of the winner: a near-symmetric twin of it is the pose it is
+        # most easily confused with, and a refinement from the sweep's start may have
+        # stalled short of that twin's optimum
+        best = candidates[0].model2scanner
+        turns = [
+            best @ R
+            for R in principal_turns(model, (90.0, 180.0, 270.0))
+            if rests_on_belt(model, best @ R, belt2scanner)
+        ]
+        if turns:
+            candidates, sigma = _settle(
+                model,
+                pts,
+                turns,
+                voxel_size,
+                viewpoint,
+                noise_mm=noise_mm,
+                scores=scores,
+                keep_best=0,
+                settled=(candidates, sigma),
+            )
     elif candidates[0].model2scanner is not base:
         # a probe won: probe around the winner too, once
         best = candidates[0].model2scanner
@@ -1064,61 +1082,36 @@ def _settle(
     noise_mm=None,
     scores=None,
     keep_best=3,
+    settled=None,
 ):
-    """Align every hypothesis coarsely, score them, refine the contenders finely, score again.
+    """Align every hypothesis coarsely, screen them, refine the contenders finely, score again.
 
     Contenders are the ``keep_best`` best hypotheses and any within three
-    times the ambiguity margin of the best (four at most); the others, clearly
-    worse on the screen already, are dropped. ``own_pose`` (a method's own
-    answer) is kept as it is, to be graded. ``scores`` caches the
-    final scores (see :func:`verify`).
+    times the ambiguity margin of the best (four at most, unless ``settled``);
+    the others, clearly worse on the screen already, are dropped. ``own_pose`` (a method's own
+    answer) is kept as it is, to be graded. ``settled`` (candidates refined and
+    scored before) join as they are: their best is screened beside the
+    hypotheses, and when none of these contends they come back unchanged, with
+    ``sigma``. ``scores`` caches the final scores (see :func:`verify`).
+    Returns (candidates, sigma).
     """
+    settled, sigma = settled if settled is not None else ([], None)
+    anchor = [settled[0].model2scanner] if settled else []
     coarse = [_coarse(model, pts, T, voxel_size, viewpoint) for T in hypotheses]
     cands, _ = verify(
-        model, pts, coarse, viewpoint, max_points=1000, noise_mm=noise_mm, sample_mm=4.0
+        model, pts, anchor + coarse, viewpoint, max_points=1000, noise_mm=noise_mm, sample_mm=4.0
     )
     close = [
-        i for i, c in enumerate(cands) if i < keep_best or c.likelihood_ratio < 3 * AMBIGUITY_LR
-    ]
-    contenders = [cands[i].model2scanner for i in close[:4]]
-    fine = [refine(model, pts, T, voxel_size, viewpoint) for T in contenders]
-    poses = fine + ([own_pose] if own_pose is not None else [])
-    return verify(model, pts, poses, viewpoint, keep=own_pose, noise_mm=noise_mm, scores=scores)
-
-
-def _settle_turns(
-    model, pts, candidates, sigma, belt2scanner, voxel_size, viewpoint, noise_mm, scores
-):
-    """Settle the belt-resting principal turns of the winner beside the candidates.
-
-    A near-symmetric twin of the winner is the pose it is most easily confused
-    with, and a refinement from the belt sweep's start may have stalled short
-    of that twin's optimum. Each turn is aligned coarsely and scored against
-    the winner on a sparse scan; those within three times the ambiguity
-    margin are refined finely and join the candidates (scored again, the
-    earlier ones from ``scores``).
-    """
-    best = candidates[0].model2scanner
-    turns = [
-        _coarse(model, pts, best @ R, voxel_size, viewpoint)
-        for R in principal_turns(model, (90.0, 180.0, 270.0))
-        if rests_on_belt(model, best @ R, belt2scanner)
-    ]
-    if not turns:
-        return candidates, sigma
-    cheap, _ = verify(
-        model, pts, [best, *turns], viewpoint, max_points=1000, noise_mm=noise_mm, sample_mm=4.0
-    )
-    rivals = [
         c.model2scanner
-        for c in cheap
-        if c.model2scanner is not best and c.likelihood_ratio < 3 * AMBIGUITY_LR
+        for i, c in enumerate(cands)
+        if (i < keep_best or c.likelihood_ratio < 3 * AMBIGUITY_LR)
+        and not (anchor and c.model2scanner is anchor[0])
     ]
-    if not rivals:
-        return candidates, sigma
-    fine = [refine(model, pts, T, voxel_size, viewpoint) for T in rivals]
-    poses = [c.model2scanner for c in candidates] + fine
-    return verify(model, pts, poses, viewpoint, noise_mm=noise_mm, scores=scores)
+    if settled and not close:
+        return settled, sigma
+    fine = [refine(model, pts, T, voxel_size, viewpoint) for T in (close if settled else close[:4])]
+    poses = [c.model2scanner for c in settled] + fine + ([] if own_pose is None else [own_pose])
+    return verify(model, pts, poses, viewpoint, keep=own_pose, noise_mm=noise_mm, scores=scores)
 
 
 def pose_errors(
