@@ -34,3 +34,24 @@ if ! import_error=$(.venv/bin/python -c "import open3d" 2>&1); then
   fi
   .venv/bin/python -c "import open3d" || { echo "Open3D cannot be imported; see environment.md" >&2; exit 1; }
 fi
+
+# JupyterLab opens clean. Dash, which Open3D pulls in, leaves an old-style lab extension
+# that JupyterLab would ask to rebuild at every start (needing Node); iiir uses no Dash.
+# Keep the archive out of the environment, and turn the build check and the news prompt off
+# in the environment's own Jupyter configuration (idempotent, every run).
+rm -f .venv/share/jupyter/lab/extensions/dash-jupyterlab.tgz
+mkdir -p .venv/etc/jupyter/labconfig .venv/share/jupyter/lab/settings
+printf '{\n  "buildCheck": false,\n  "buildAvailable": false\n}\n' \
+  > .venv/etc/jupyter/labconfig/page_config.json
+printf '{\n  "@jupyterlab/apputils-extension:notification": {\n    "fetchNews": "false",\n    "checkForUpdates": false\n  }\n}\n' \
+  > .venv/share/jupyter/lab/settings/overrides.json
+
+# The browser test (tests/test_browser.py) drives Debian's Chromium with its driver.
+if ! command -v chromium >/dev/null 2>&1 || ! command -v chromedriver >/dev/null 2>&1; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
+    echo "installing Debian's chromium and chromium-driver for the browser test ..."
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null
+  else
+    echo "note: chromium and chromium-driver are missing (sudo apt-get install chromium chromium-driver); the browser test will be skipped" >&2
+  fi
+fi
