@@ -15,18 +15,38 @@ import plotly.graph_objects as go
 from .frames import apply_transform
 
 
-def _layout(fig: go.Figure, title: str) -> go.Figure:
+def _extent(fig: go.Figure) -> np.ndarray:
+    """The x, y, z extents of everything drawn (mm)."""
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for tr in fig.data:
+        xyz = [np.asarray(getattr(tr, a), dtype=float) for a in "xyz"]
+        if any(v.size == 0 for v in xyz):
+            continue
+        for k, v in enumerate(xyz):
+            lo[k], hi[k] = min(lo[k], np.nanmin(v)), max(hi[k], np.nanmax(v))
+    return np.where(np.isfinite(hi - lo), hi - lo, 0.0)
+
+
+def _layout(fig: go.Figure, title: str, min_aspect: float = 0.25) -> go.Figure:
+    """True proportions where the scene is compact; where one axis is far longer than
+    another (a path along the belt), the short axes are drawn at ``min_aspect`` of the
+    longest so that the scene stays legible, and the title says so."""
+    ext = _extent(fig)
+    ratio = ext / max(ext.max(), 1e-9)
+    scene = {"xaxis_title": "x (mm)", "yaxis_title": "y (mm)", "zaxis_title": "z (mm)"}
+    if ratio.min() >= min_aspect:
+        scene["aspectmode"] = "data"
+    else:
+        r = np.maximum(ratio, min_aspect)
+        scene["aspectmode"] = "manual"
+        scene["aspectratio"] = dict(zip("xyz", (r / r.max()).tolist(), strict=True))
+        title = f"{title} (short axes stretched)"
     fig.update_layout(
         title=title,
-        scene={
-            "aspectmode": "data",
-            "xaxis_title": "x (mm)",
-            "yaxis_title": "y (mm)",
-            "zaxis_title": "z (mm)",
-        },
+        scene=scene,
         height=560,
         margin={"l": 0, "r": 0, "t": 40, "b": 0},
-        legend={"itemsizing": "constant"},
+        legend={"itemsizing": "constant", "x": 0.0, "y": 1.0},
     )
     return fig
 
@@ -197,7 +217,7 @@ def pick_cell_view(
 
 def plant_view(stations: Sequence[dict], title: str = "The supervised plant") -> go.Figure:
     """The stations (coloured by their last state) around the supervisor, with the number of
-    parts each ran."""
+    part steps each ran: a plan of the network, not a 3D scene. Hover for the details."""
     colors = {
         "idle": "#2ca02c",
         "busy": "#1f77b4",
@@ -208,23 +228,46 @@ def plant_view(stations: Sequence[dict], title: str = "The supervised plant") ->
         "down": "#7f7f7f",
     }
     n = len(stations)
-    ang = 2 * np.pi * np.arange(n) / max(n, 1)
-    pos = np.column_stack([300 * np.cos(ang), 300 * np.sin(ang), np.zeros(n)])
-    traces = [_points(np.zeros((1, 3)), "supervisor", "#000000", 8)]
+    ang = np.pi / 2 - 2 * np.pi * np.arange(n) / max(n, 1)
+    pos = np.column_stack([np.cos(ang), np.sin(ang)])
+    fig = go.Figure(
+        go.Scatter(
+            x=[0.0],
+            y=[0.0],
+            mode="markers+text",
+            name="supervisor",
+            text=["supervisor"],
+            textposition="bottom center",
+            marker={"size": 16, "color": "#000000"},
+        )
+    )
     for s, p in zip(stations, pos, strict=True):
-        traces.append(_line(np.zeros(3), p, f"{s['name']} link", "#bbbbbb", 2))
-        traces.append(
-            go.Scatter3d(
-                x=[p[0]],
-                y=[p[1]],
-                z=[p[2]],
-                mode="markers+text",
-                name=s["name"],
-                text=[
-                    f"{s['name']} ({s.get('cell', '')}): {s.get('state', '')}, "
-                    f"{s.get('parts', 0)} steps"
-                ],
-                marker={"size": 10, "color": colors.get(s.get("state"), "#9467bd")},
+        fig.add_trace(
+            go.Scatter(
+                x=[0.0, p[0]],
+                y=[0.0, p[1]],
+                mode="lines",
+                line={"color": "#bbbbbb"},
+                showlegend=False,
+                hoverinfo="skip",
             )
         )
-    return _layout(go.Figure(traces), title)
+        fig.add_trace(
+            go.Scatter(
+                x=[p[0]],
+                y=[p[1]],
+                mode="markers+text",
+                name=f"{s['name']}: {s.get('state', '')}",
+                text=[f"{s['name']} ({s.get('cell', '')})<br>{s.get('parts', 0)} steps"],
+                textposition="top center",
+                marker={"size": 22, "color": colors.get(s.get("state"), "#9467bd")},
+            )
+        )
+    fig.update_layout(
+        title=title,
+        height=420,
+        xaxis={"visible": False, "range": [-1.6, 1.6]},
+        yaxis={"visible": False, "range": [-1.5, 1.5], "scaleanchor": "x"},
+        margin={"l": 0, "r": 0, "t": 40, "b": 0},
+    )
+    return fig

@@ -22,10 +22,15 @@ ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHROMEDRIVER = shutil.which("chromedriver")
 
-_STATE = """
+_FIND = """
 const a = window.jupyterapp;
 if (!a) return null;
-const w = a.shell.currentWidget;
+const w = Array.from(a.shell.widgets('main')).find(
+    x => x.context && x.context.path === arguments[0]);
+"""
+_STATE = (
+    _FIND
+    + """
 if (!w || !w.sessionContext || !w.content) return null;
 const s = w.sessionContext.session;
 const k = s && s.kernel;
@@ -38,9 +43,23 @@ return {
   errors: cells.flatMap(c => c.model.outputs.toJSON()
       .filter(o => o.output_type === 'error').map(o => o.ename + ': ' + o.evalue)),
   dialogs: document.querySelectorAll('.jp-Dialog').length,
-  plotly: document.querySelectorAll('.js-plotly-plot').length,
+  plotly: w.node.querySelectorAll('.js-plotly-plot').length,
 };
 """
+)
+# shut the kernel down and close the notebook without saving it
+_CLOSE = (
+    _FIND
+    + """
+const done = arguments[arguments.length - 1];
+if (!w) { done(null); return; }
+w.sessionContext.shutdown().catch(() => null).then(() => {
+  w.context.model.dirty = false;
+  w.dispose();
+  done(true);
+});
+"""
+)
 
 
 @dataclass
@@ -70,9 +89,16 @@ class Lab:
         self.env = {**os.environ, **(env or {}), "JUPYTER_RUNTIME_DIR": self.runtime}
         self.server = None
         self.driver = None
+        self.start_dialogs = 0
+        self.start_console: list[str] = []
 
     def __enter__(self) -> Lab:
         jupyter = Path(sys.executable).parent / "jupyter"
+        settings = Path(self.runtime) / "settings"
+        (settings / "@jupyterlab/docmanager-extension").mkdir(parents=True)
+        (settings / "@jupyterlab/docmanager-extension/plugin.jupyterlab-settings").write_text(
+            '{"autosave": false}'
+        )
         self.log = open(Path(self.runtime) / "lab.log", "wb")
         self.server = subprocess.Popen(
             [
@@ -85,6 +111,10 @@ class Lab:
                 "--LabApp.expose_app_in_browser=True",
                 f"--ServerApp.root_dir={self.root}",
                 "--allow-root",
+                # this server's own settings and workspaces: autosave off, no layout
+                # restored from a user's earlier sessions
+                f"--LabApp.user_settings_dir={settings}",
+                f"--LabApp.workspaces_dir={Path(self.runtime) / 'workspaces'}",
             ],
             env=self.env,
             stdout=self.log,
@@ -116,6 +146,26 @@ class Lab:
             opts.add_argument(a)
         opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
         self.driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+        self.driver.set_script_timeout(60)
+        self.driver.get(f"http://127.0.0.1:{self.port}/lab?token={self.token}")
+        t0 = time.monotonic()
+        while not self.driver.execute_script(
+            "return !!(window.jupyterapp && window.jupyterapp.shell"
+            " && document.querySelector('#jp-main-dock-panel'))"
+        ):
+            if time.monotonic() - t0 > 90:
+                self.__exit__(None, None, None)
+                raise RuntimeError("JupyterLab did not load in the browser")
+            time.sleep(0.2)
+        time.sleep(2.0)  # let any start-up dialog appear
+        # the file browser closed: screenshots show the notebook
+        self.driver.execute_script(
+            "window.jupyterapp.commands.execute('application:toggle-left-area')"
+        )
+        self.start_dialogs = self.dialogs()
+        self.start_console = [
+            e["message"] for e in self.driver.get_log("browser") if e["level"] == "SEVERE"
+        ]
         return self
 
     def __exit__(self, *exc) -> None:
@@ -133,51 +183,76 @@ class Lab:
                 self.server.wait(timeout=10)
         shutil.rmtree(self.runtime, ignore_errors=True)
 
-    def _state(self):
-        return self.driver.execute_script(_STATE)
+    def dialogs(self) -> int:
+        """How many dialogs sit over the page now."""
+        return self.driver.execute_script("return document.querySelectorAll('.jp-Dialog').length")
+
+    def wait_for_dialog(self, seconds: float) -> int:
+        """The number of dialogs once one shows, or after ``seconds``."""
+        t0 = time.monotonic()
+        while (n := self.dialogs()) == 0 and time.monotonic() - t0 < seconds:
+            time.sleep(0.1)
+        return n
+
+    def close_dialogs(self) -> None:
+        for b in self.driver.find_elements("css selector", ".jp-Dialog .jp-mod-reject"):
+            b.click()
+        for b in self.driver.find_elements("css selector", ".jp-Dialog .jp-mod-accept"):
+            b.click()
+        time.sleep(0.3)
+
+    def _state(self, notebook: str):
+        return self.driver.execute_script(_STATE, notebook)
 
     def run(self, notebook: str, timeout: float = 600.0, shots: Path | None = None) -> Report:
-        """Open ``notebook`` (relative to the root), run all its cells, report."""
+        """Open ``notebook`` (relative to the root), run all its cells, report, close it.
+
+        The notebook is opened in the page already loaded (no navigation, so no unload
+        prompt) and closed without saving: autosave is off in this server's settings and
+        the notebooks on disk keep no outputs.
+        """
         d = self.driver
         rep = Report(notebook)
         t0 = time.monotonic()
-        d.get(f"http://127.0.0.1:{self.port}/lab/tree/{notebook}?token={self.token}")
+        d.execute_script(
+            "window.jupyterapp.commands.execute('docmanager:open',"
+            " {path: arguments[0], factory: 'Notebook'})",
+            notebook,
+        )
         while True:  # the notebook open, its kernel started
-            st = self._state()
+            st = self._state(notebook)
             if st and st["kernel"] == "idle":
                 break
             if time.monotonic() - t0 > 120:
                 raise RuntimeError(f"{notebook}: the kernel did not start ({st})")
             time.sleep(0.2)
         time.sleep(1.0)  # let any start-up dialog appear
-        rep.dialogs = self._state()["dialogs"]
+        rep.dialogs = self.dialogs()
         d.execute_script("window.jupyterapp.commands.execute('notebook:run-all-cells')")
         while True:
-            st = self._state()
+            st = self._state(notebook)
             if st["executed"] == st["cells"] and st["kernel"] == "idle" and not st["running"]:
                 break
             if st["errors"] or time.monotonic() - t0 > timeout:
                 break
             time.sleep(0.5)
         time.sleep(1.5)  # outputs render
-        st = self._state()
+        st = self._state(notebook)
         rep.cells, rep.executed, rep.errors = st["cells"], st["executed"], st["errors"]
-        rep.dialogs = max(rep.dialogs, st["dialogs"])
+        rep.dialogs = max(rep.dialogs, self.dialogs())
         rep.plotly = st["plotly"]
         rep.console = [e["message"] for e in d.get_log("browser") if e["level"] == "SEVERE"]
         rep.seconds = time.monotonic() - t0
         if shots is not None:
             shots.mkdir(parents=True, exist_ok=True)
             rep.screenshot = shots / (Path(notebook).stem + ".png")
+            # show the first interactive view, where there is one, else the notebook's end
+            d.execute_script(
+                _FIND + "const p = w && w.node.querySelector('.js-plotly-plot');"
+                " if (p) p.scrollIntoView({block: 'center'});",
+                notebook,
+            )
+            time.sleep(0.8)
             d.save_screenshot(str(rep.screenshot))
-        d.execute_script("window.jupyterapp.commands.execute('kernelmenu:shutdown')")
-        time.sleep(0.3)
-        for _ in range(20):  # a confirmation dialog asks whether to shut the kernel down
-            buttons = d.find_elements("css selector", ".jp-Dialog .jp-mod-accept")
-            if buttons:
-                buttons[0].click()
-                break
-            time.sleep(0.1)
-        d.execute_script("window.jupyterapp.commands.execute('application:close-all')")
-        time.sleep(0.5)
+        d.execute_async_script(_CLOSE, notebook)
         return rep

@@ -1,0 +1,116 @@
+"""JupyterLab as a user meets it, in a real browser (Debian's Chromium through Selenium).
+
+One JupyterLab server and one headless Chromium serve the whole module. Each notebook is
+opened, all its cells are run in fast mode through JupyterLab's command registry, and the
+page is checked: no dialog over the notebook, no error output, no error in the browser
+console, and the interactive 3D views drawn. A screenshot per notebook lands in
+``build/browser/``. Skipped only where Chromium or its driver is missing (the README's
+setup installs both).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from tests.browser import CHROMEDRIVER, CHROMIUM, ROOT, Lab
+
+pytestmark = pytest.mark.skipif(
+    CHROMIUM is None or CHROMEDRIVER is None,
+    reason="chromium and chromium-driver are not installed (the README's setup installs them)",
+)
+
+NOTEBOOKS = sorted(p.name for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+# notebooks that draw interactive 3D scenes with iiir.views, and how many each
+VIEWS = {
+    "02_registration.ipynb": 1,
+    "04_time_window.ipynb": 1,
+    "08_pick.ipynb": 1,
+    "10_supervisor.ipynb": 1,
+}
+SHOTS = ROOT / "build" / "browser"
+# Chromium's own notices about deprecated web features are not errors of the page.
+_BENIGN = re.compile(r"deprecat|chromestatus\.com/feature|\[Violation\]", re.IGNORECASE)
+
+
+@pytest.fixture(scope="module")
+def lab():
+    with Lab(env={"IIIR_FAST": "1"}) as lab:
+        yield lab
+
+
+def _errors(console: list[str]) -> list[str]:
+    return [m for m in console if not _BENIGN.search(m)]
+
+
+def test_environment_keeps_the_build_dialog_away():
+    """The stale Dash extension is gone and the build check is off in the env's config."""
+    venv = ROOT / ".venv"
+    assert not list((venv / "share/jupyter/lab/extensions").glob("*.tgz"))
+    cfg = json.loads((venv / "etc/jupyter/labconfig/page_config.json").read_text())
+    assert cfg["buildCheck"] is False and cfg["buildAvailable"] is False
+
+
+def test_jupyterlab_opens_clean(lab):
+    """No build dialog and no console error when JupyterLab has loaded."""
+    assert lab.start_dialogs == 0, "a dialog sits over JupyterLab at start"
+    assert not _errors(lab.start_console), f"browser console at start {lab.start_console}"
+
+
+@pytest.mark.parametrize("notebook", NOTEBOOKS)
+def test_notebook_runs_clean_in_jupyterlab(lab, notebook):
+    rep = lab.run(f"notebooks/{notebook}", shots=SHOTS)
+    assert rep.dialogs == 0, f"{notebook}: a dialog sits over the notebook"
+    assert not rep.errors, f"{notebook}: error output {rep.errors}"
+    assert rep.cells > 0 and rep.executed == rep.cells, (
+        f"{notebook}: {rep.executed} of {rep.cells} cells ran"
+    )
+    assert not _errors(rep.console), f"{notebook}: browser console {_errors(rep.console)}"
+    assert rep.plotly >= VIEWS.get(notebook, 0), (
+        f"{notebook}: {rep.plotly} interactive views drawn, expected {VIEWS.get(notebook, 0)}"
+    )
+    assert rep.screenshot is not None and rep.screenshot.stat().st_size > 10_000
+
+
+def test_the_checks_can_fail(lab):
+    """A notebook that raises is reported, and an open dialog is seen."""
+    d = ROOT / "build" / "browser-probe"
+    d.mkdir(parents=True, exist_ok=True)
+    nb = {
+        "cells": [
+            {
+                "cell_type": "code",
+                "execution_count": None,
+                "id": "a",
+                "metadata": {},
+                "outputs": [],
+                "source": "x = 1",
+            },
+            {
+                "cell_type": "code",
+                "execution_count": None,
+                "id": "b",
+                "metadata": {},
+                "outputs": [],
+                "source": "raise ValueError('probe')",
+            },
+        ],
+        "metadata": {
+            "kernelspec": {"display_name": "Python 3", "language": "python", "name": "python3"}
+        },
+        "nbformat": 4,
+        "nbformat_minor": 5,
+    }
+    path = d / "probe.ipynb"
+    path.write_text(json.dumps(nb))
+    try:
+        rep = lab.run(str(path.relative_to(ROOT)), timeout=60)
+    finally:
+        path.unlink()
+    assert rep.errors == ["ValueError: probe"]
+    lab.driver.execute_script("window.jupyterapp.commands.execute('help:about')")
+    assert lab.wait_for_dialog(5.0) >= 1
+    lab.close_dialogs()
+    assert lab.wait_for_dialog(0.5) == 0
