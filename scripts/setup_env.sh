@@ -50,7 +50,8 @@ printf '{\n  "@jupyterlab/apputils-extension:notification": {\n    "fetchNews": 
 if ! command -v chromium >/dev/null 2>&1 || ! command -v chromedriver >/dev/null 2>&1; then
   if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
     echo "installing Debian's chromium and chromium-driver for the browser test ..."
-    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null; } \
+      || echo "note: installing chromium failed; the browser test will be skipped" >&2
   else
     echo "note: chromium and chromium-driver are missing (sudo apt-get install chromium chromium-driver); the browser test will be skipped" >&2
   fi
