@@ -66,6 +66,7 @@ class LabelledScan:
     viewpoint: np.ndarray | None = None
     belt2scanner: np.ndarray | None = None
     target: np.ndarray | None = None  # the part's inspection target (model frame)
+    part_truth: np.ndarray | None = None  # wrong models: the scanned part's own pose
 
 
 def twin_scans(parts: Sequence[str], seeds: Iterable[int], scanner: ScannerModel | None = None):
@@ -133,7 +134,9 @@ def wrong_model_scans(pairs: Sequence[tuple[str, str]], seeds: Iterable[int]):
     """Depth-camera scans of one part registered against another part's model."""
     for scanned, model in pairs:
         for ls in depth_scans([scanned], seeds, world_share=0.0):
-            yield replace(ls, source="wrong model", model=model, truth=None, target=None)
+            yield replace(
+                ls, source="wrong model", model=model, truth=None, target=None, part_truth=ls.truth
+            )
 
 
 def study_models(names: Iterable[str]) -> dict[str, Model]:
@@ -227,6 +230,11 @@ def run_study(
                 row.update(
                     rotation_deg=np.nan, translation_mm=np.nan, target_mm=np.nan, right=False
                 )
+                if ls.part_truth is not None:  # does the wrong model sit where the part is?
+                    e = pose_errors(T, ls.part_truth, model, None, sym)
+                    row["at_part_pose"] = bool(
+                        e["rotation_deg"] < RIGHT_DEG and e["translation_mm"] < RIGHT_MM
+                    )
             else:
                 e = pose_errors(T, ls.truth, model, ls.target, sym)
                 row.update(
@@ -268,6 +276,11 @@ def summarise(rows: list[dict[str, Any]], by: Sequence[str] = ("source", "method
                 if graded
                 else None,
                 "wrong_ok": int(sum(r["wrong_ok"] for r in rs)) if graded else None,
+                "wrong_ok_at_part_pose": int(
+                    sum(r["wrong_ok"] and r.get("at_part_pose", False) for r in rs)
+                )
+                if graded
+                else None,
                 "ambiguous": float(np.mean([r["status"] == "ambiguous" for r in rs]))
                 if graded
                 else None,
@@ -387,7 +400,15 @@ def registration_records(summary: list[dict], rows: list[dict]) -> list[dict[str
                 "paper": None,
                 "reproduced": paper,
                 "improved": ours,
-                "note": "reproduced = the paper's pipeline, graded; improved = general",
+                "note": "reproduced = the paper's pipeline, graded; improved = general"
+                + (
+                    f"; {pick(src, 'general', 'wrong_ok_at_part_pose')} of the improved's "
+                    "wrong oks put the wrong model at the scanned part's own pose (10 deg, "
+                    "10 mm): the two models differ by less than the scan resolves (the "
+                    "notched block against the plain box)"
+                    if src == "wrong model" and pick(src, "general", "wrong_ok")
+                    else ""
+                ),
             }
         )
 

@@ -50,13 +50,28 @@ def registration_scene(
     samples = apply_transform(model2scanner, model.coverage_samples(4.0)[0])
     ax.scatter(*samples.T, s=0.5, color="0.6", label="registered model")
     # a small marker in the plot; the legend's stays small too (markerscale is per artist)
-    ax.scatter(*target, color="tab:red", s=25, label="P'_t = T_ICP P_t (Eq. 7)")
-    ax.plot(*np.stack([target, target + 0.3 * (camera - target)]).T, color="tab:red")
+    ax.scatter(
+        *target,
+        color="tab:red",
+        s=25,
+        depthshade=False,
+        zorder=10,
+        label="P'_t = T_ICP P_t (Eq. 7)",
+    )
+    ax.plot(
+        *np.stack([target, target + 0.3 * (camera - target)]).T,
+        color="tab:red",
+        label="towards the camera",
+    )
     set_equal_3d(ax, samples)
     ax.invert_zaxis()
-    legend = ax.legend(loc="upper left")
+    ax.set(xlabel="x (mm)", ylabel="y (mm)", zlabel="z (mm)")
+    # the legend below the axes, so it covers none of the scene
+    legend = fig.legend(loc="lower center", ncol=2, frameon=False)
     for handle in legend.legend_handles:
-        handle.set_sizes([20])
+        if hasattr(handle, "set_sizes"):
+            handle.set_sizes([20])
+    fig.subplots_adjust(bottom=0.12)
     ax.set_title(title)
     return fig
 
