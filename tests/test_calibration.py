@@ -45,8 +45,10 @@ def test_rigid_fit_has_no_affine_distortion(twin):
     assert d["max_scale_error"] < 1e-12 and d["max_shear"] < 1e-12
 
 
-def test_residual_statistics_land_on_table1(twin):
-    """The documented noise choice: averaged over 40 experiments the LSA residual std of each
+def test_consistency_the_noise_set_from_table1_gives_table1_back(twin):
+    """A consistency check, not a reproduction: the twin's scanner noise was set from Table 1
+    (SUMMARY.md marks those rows `fitted`), so this checks only that the setting and
+    the residual statistics agree: averaged over 40 experiments the LSA residual std of each
     axis matches Table 1. One experiment's std has relative spread 1/sqrt(2(N-4)) = 7 %, the
     average of 40 about 1.1 %; allow 4.5 % (4 standard errors)."""
     spread = cal.residual_statistics_spread(twin, 100, 40, "lsa", seed=77)

@@ -6,6 +6,7 @@ import open3d as o3d
 import pytest
 from scipy.spatial.transform import Rotation
 
+from iiir import evaluation
 from iiir.cell import Belt, Cell
 from iiir.depthcam import depth_scan_part
 from iiir.frames import apply_transform, make_transform
@@ -165,14 +166,27 @@ def test_a_scan_of_the_wrong_part_is_never_ok(models, scanned, model):
 
 
 def test_the_papers_pipeline_is_graded_not_trusted(models):
-    """RANSAC on FPFH under the twin's noise often lands far off; verification must say so."""
+    """RANSAC on FPFH under the twin's noise often lands far off; verification must say so.
+    And where it lands right (a real bunny scan), its pose is accepted as it is."""
     part = load_part("housing")
-    for seed in (0, 1):
+    wrong = 0
+    for seed in (0, 1, 2):
         scan = scan_part(part, seed=seed)
         res = _register(_model(models, "housing"), scan, "paper", seed=0)
         e = pose_errors(res.model2scanner, scan.model2scanner, _model(models, "housing"))
-        if res.status == "ok":
-            assert e["rotation_deg"] < 2.0 and e["translation_mm"] < 2.0
+        right = e["rotation_deg"] < 2.0 and e["translation_mm"] < 2.0
+        wrong += not right
+        assert res.status != "ok" or right, (seed, e)
+    assert wrong >= 1  # the grading was put to the test on these seeds
+    bunny = evaluation.study_models(["bunny"])["bunny"]
+    crop = [s for s in evaluation.bunny_scans(1) if s.name == "bun000/crop0"][0]
+    res = register(bunny, crop.points, "paper", seed=0)
+    e = pose_errors(res.model2scanner, crop.truth, bunny)
+    assert res.status == "ok" and e["rotation_deg"] < 1.0, (res.reason, e)
+    # the whole scan: the paper's pose is 0.4 deg off, and its refinement fits
+    whole = [s for s in evaluation.bunny_scans(0) if s.name == "bun000"][0]
+    res = register(bunny, whole.points, "paper", seed=0)
+    assert res.status == "failed" and "near a fit, not on it" in res.reason, res.reason
 
 
 @pytest.mark.parametrize("method", ["paper", "fast", "prior", "general"])
@@ -218,9 +232,6 @@ def test_a_scan_in_an_arbitrary_frame_registers(models):
     res = register(model, apply_transform(world, scan.points_in_scanner))
     e = pose_errors(res.model2scanner, world @ scan.model2scanner, model, part.target_in_model)
     assert e["rotation_deg"] < 2.0 and e["target_mm"] < 3.0
-    assert res.status in ("ok", "ambiguous", "failed")
-    if res.status == "ok":
-        assert e["rotation_deg"] < 2.0
 
 
 def test_another_cell_with_another_belt_direction(models):

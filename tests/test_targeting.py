@@ -103,13 +103,25 @@ def test_locate_target_carries_eq7_and_maps_normals_of_an_affine_calibration():
     T = make_transform(np.eye(3), [0.0, 0.0, 900.0])
     pts = _plane_points(np.array([0.0, 0.0, 1.0]), 500, 20.0, np.random.default_rng(4), np.zeros(3))
     pts += T[:3, :3] @ part.target_in_model + T[:3, 3]
-    affine = np.diag([1.0, 2.0, 0.5, 1.0])
+    # a general affine calibration (scale, shear, translation): a normal maps by A^-T, which
+    # here differs from A n by several degrees, so a wrong mapping cannot pass
+    affine = np.eye(4)
+    affine[:3, :3] = [[1.0, 0.2, 0.1], [0.0, 1.5, 0.3], [0.1, 0.0, 0.8]]
+    affine[:3, 3] = [250.0, -40.0, 30.0]
+    A = affine[:3, :3]
     target = locate_target(part, T, pts, affine, viewpoint=[0.0, 0.0, 2000.0])
     np.testing.assert_allclose(
         target.target_in_scanner, T[:3, :3] @ part.target_in_model + T[:3, 3]
     )
-    np.testing.assert_allclose(target.normal_in_robot, [0.0, 0.0, 1.0], atol=1e-9)  # A^-T n
-    np.testing.assert_allclose(target.target_in_robot, affine[:3, :3] @ target.target_in_scanner)
+    n_scan = target.normal_in_scanner
+    expected = np.linalg.solve(A.T, n_scan)
+    expected /= np.linalg.norm(expected)
+    wrong = A @ n_scan / np.linalg.norm(A @ n_scan)
+    assert np.degrees(np.arccos(np.clip(expected @ wrong, -1, 1))) > 5.0
+    np.testing.assert_allclose(target.normal_in_robot, expected, atol=1e-9)  # A^-T n
+    np.testing.assert_allclose(
+        target.target_in_robot, A @ target.target_in_scanner + affine[:3, 3], atol=1e-9
+    )
     tilted = locate_target(
         part,
         T,

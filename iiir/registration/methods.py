@@ -387,18 +387,22 @@ def _grade(
                 pose_std={},
             )
         cands = resting
-    own = None
+    own, refined = None, None
     if own_pose is not None:
         # the paper's pose is graded, never replaced: its own refinements are not rivals
         own = next(c for c in cands if c.model2scanner is own_pose)
         same = SAME_POSE_SHARE * model.scale_mm
-        cands = [
-            c for c in cands if c is own or pose_distance(model, c.model2scanner, own_pose) > same
+        near = [
+            c
+            for c in cands
+            if c is not own and pose_distance(model, c.model2scanner, own_pose) <= same
         ]
+        refined = min((c.sigma_mm for c in near), default=None)
+        cands = [c for c in cands if c is own or all(c is not n for n in near)]
     cands = merge(model, cands, sym, DISTINCT_POSE_SHARE * model.scale_mm, keep=own_pose)
     chosen = own or cands[0]
     std = pose_std(model, pr.scan, chosen.model2scanner, pr.viewpoint)
-    status, reason = decide(model, cands, std, pr.stats, sigma, own, pr.noise_mm)
+    status, reason = decide(model, cands, std, pr.stats, sigma, own, pr.noise_mm, refined)
     pose = (
         chosen.model2scanner
         if own is not None

@@ -260,6 +260,7 @@ def decide(
     sigma: float,
     own: Candidate | None = None,
     noise_mm: float | None = None,
+    refined_sigma_mm: float | None = None,
 ) -> tuple[str, str]:
     """The status rules: ``failed``, ``ambiguous`` or ``ok``.
 
@@ -270,13 +271,23 @@ def decide(
     too little of what the scanner should see, is seen through, or its
     residuals are far above the noise; or a clearly better pose exists.
     Ambiguous: a clearly different pose (not a symmetry of the model) explains
-    the scan as well, or the scan does not pin the pose down.
+    the scan as well, or the scan does not pin the pose down. ``refined_sigma_mm`` is the
+    residual noise of the best refinement of ``own`` (not a rival of it): where it fits and
+    ``own`` does not, the reason says that the pose is near the fit, not that the model
+    does not match.
     """
     best = candidates[0]
     own = own or best
     own_noise = stats.noise_mm if noise_mm is None else noise_mm
     ratio_limit = MAX_NOISE_RATIO if noise_mm is None else MAX_KNOWN_NOISE_RATIO
-    if own.sigma_mm > ratio_limit * max(own_noise, 1e-9):
+    limit = ratio_limit * max(own_noise, 1e-9)
+    if own.sigma_mm > limit and refined_sigma_mm is not None and refined_sigma_mm <= limit:
+        return "failed", (
+            f"residuals of {own.sigma_mm:.3g} mm are {own.sigma_mm / own_noise:.1f} times the "
+            f"scan's noise ({own_noise:.3g} mm): the pose is near a fit, not on it (a "
+            f"refinement of it leaves {refined_sigma_mm:.3g} mm)"
+        )
+    if own.sigma_mm > limit:
         return "failed", (
             f"residuals of {own.sigma_mm:.3g} mm are {own.sigma_mm / own_noise:.1f} times the "
             f"scan's noise ({own_noise:.3g} mm): the model does not match the scan"
