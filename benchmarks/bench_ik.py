@@ -3,14 +3,15 @@
 The trajectory: 600 camera poses (10 s at 60 Hz) following the paper's plate
 target on the belt at 33.8 mm/s, the camera 250 mm along the plate's normal
 (theta = -45 deg, phi = 28.7 deg), on the ABB IRB 2400. iiir solves it with
-``Robot.ik_trajectory`` (batched, warm-started, one branch); the baseline is
-``pytorch_kinematics.PseudoInverseIK`` with 10 random retries per pose within
-the joint limits, tolerances 0.001 mm and 1e-5 rad, early stop on the first
-converged retry. Both run with torch on one thread, which is the faster
-setting for both on small tensors. Prints the median times, their ratio,
-success rates and worst residuals, the time per pose, and the closed-form IK
-as a speed reference; the last line is ``speedup: X`` (baseline median over
-iiir median).
+``Robot.ik_trajectory`` (batched, warm-started, one branch). The baseline of the last line
+is ``pytorch_kinematics.PseudoInverseIK`` *seeded*: both solvers get the same one start
+configuration (the first pose's solution), nothing else, the same tolerances (0.001 mm and
+1e-5 rad) and the same torch thread count (one, the faster setting for both on small
+tensors). The same solver with 10 random retries per pose within the joint limits (early
+stop on the first converged retry) is printed as an extra line, ``speedup_random_retries``:
+it knows less than iiir (no start), so that ratio flatters iiir. Prints the median times,
+success rates and worst residuals, the time per pose, and the closed-form IK as a speed
+reference; the last line is ``speedup: X`` (seeded baseline median over iiir median).
 
 Usage: python benchmarks/bench_ik.py [--repeats N]
 """
@@ -58,6 +59,25 @@ def baseline(robot: Robot, flange_poses: np.ndarray, seed: int) -> tuple[np.ndar
     return q, sol.converged_any.numpy()
 
 
+def seeded_baseline(
+    robot: Robot, flange_poses: np.ndarray, q_start: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """PseudoInverseIK started from ``q_start`` alone, the start iiir gets: (joints, success)."""
+    limits = torch.tensor(np.stack([robot.lower, robot.upper], axis=1))
+    ik = pk.PseudoInverseIK(
+        robot.chain,
+        retry_configs=torch.tensor(np.asarray(q_start, float)[None]),
+        joint_limits=limits,
+        pos_tolerance=1e-6,
+        rot_tolerance=1e-5,
+        early_stopping_any_converged=True,
+    )
+    target = flange_poses.copy()
+    target[:, :3, 3] /= 1000.0
+    sol = ik.solve(pk.Transform3d(matrix=torch.tensor(target)))
+    return sol.solutions[:, 0].numpy(), sol.converged_any.numpy()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -65,11 +85,16 @@ def main() -> None:
     robot = Robot("abb_irb2400")
     poses = trajectory()
     flange = poses @ robot.flange2camera
-    t_iiir, t_base, t_cf = [], [], []
+    q_start = robot.ik(flange[:1]).joints[0]  # the one start both solvers get
+    t_iiir, t_base, t_seed, t_cf = [], [], [], []
     for rep in range(args.repeats):
         t0 = time.perf_counter()
-        res = robot.ik_trajectory(poses, "camera")
+        res = robot.ik_trajectory(poses, "camera", q_start=q_start)
         t_iiir.append(time.perf_counter() - t0)
+        with torch_threads(1):
+            t0 = time.perf_counter()
+            q_seed, ok_seed = seeded_baseline(robot, flange, q_start)
+            t_seed.append(time.perf_counter() - t0)
         with torch_threads(1):
             t0 = time.perf_counter()
             q_base, ok_base = baseline(robot, flange, rep)
@@ -78,14 +103,21 @@ def main() -> None:
         robot.ik_closed_form(poses, "camera")
         t_cf.append(time.perf_counter() - t0)
     pos_b, rot_b = pose_errors(robot.fk(q_base), flange)
+    pos_s, rot_s = pose_errors(robot.fk(q_seed), flange)
     n = len(poses)
     med_i, med_b, med_c = np.median(t_iiir), np.median(t_base), np.median(t_cf)
+    med_s = np.median(t_seed)
     steps = np.abs(np.diff(res.joints, axis=0)).max()
     print(f"trajectory: {n} camera poses, 10 s at 60 Hz, part at 33.8 mm/s, {robot.name}")
     print(
         f"iiir ik_trajectory:   median {med_i * 1e3:8.1f} ms ({med_i / n * 1e6:6.1f} us/pose), "
         f"success {res.success.mean():.1%}, worst {res.position_error_mm.max():.2e} mm "
         f"{res.orientation_error_rad.max():.2e} rad, largest joint step {steps:.4f} rad"
+    )
+    print(
+        f"PseudoInverseIK seeded: median {med_s * 1e3:6.1f} ms ({med_s / n * 1e6:6.1f} us/pose), "
+        f"success {ok_seed.mean():.1%}, worst {pos_s[ok_seed].max():.2e} mm "
+        f"{rot_s[ok_seed].max():.2e} rad (over converged poses)"
     )
     print(
         f"PseudoInverseIK x10:  median {med_b * 1e3:8.1f} ms ({med_b / n * 1e6:6.1f} us/pose), "
@@ -96,7 +128,8 @@ def main() -> None:
         f"closed form (8 branches, numpy): median {med_c * 1e3:.1f} ms "
         f"({med_c / n * 1e6:.1f} us/pose); compiled per-pose solvers take tens of us per pose"
     )
-    print(f"speedup: {med_b / med_i:.1f}")
+    print(f"speedup_random_retries: {med_b / med_i:.1f}")
+    print(f"speedup: {med_s / med_i:.1f}")
 
 
 if __name__ == "__main__":
