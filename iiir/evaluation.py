@@ -440,7 +440,8 @@ def registration_records(summary: list[dict], rows: list[dict]) -> list[dict[str
             "reproduced": None,
             "improved": None,
             "note": "fitted to the labelled study of notebook 02 (twin, depth camera, bunny, "
-            "wrong models): no wrong pose ok, right poses ok",
+            "wrong models) so that no wrong pose of the right model is ok and right poses are; "
+            "the rows above count what is left",
         }
     )
     return rec
