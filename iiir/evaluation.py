@@ -25,6 +25,7 @@ model's symmetries; the twin's rows also keep the target error, for precision.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
@@ -35,6 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from .cell import Cell
 from .frames import apply_transform, make_transform
+from .parallel import map_tasks
 from .parts import Part, load_part
 from .registration import (
     Model,
@@ -181,76 +183,93 @@ def run_study(
     wrong ok, and the chosen candidate's verification figures.
     """
     scans = list(scans)
-    models = models or study_models(ls.model for ls in scans)
+    if models is not None:  # the caller's own models: registered here, in this process
+        return [r for ls in scans for r in _scan_rows(ls, methods, models[ls.model], seed)]
+    # one Dask task per scan (iiir.parallel); library models are built once per worker
+    per_scan = map_tasks(
+        _study_task, [(ls, tuple(methods), seed) for ls in scans], desc="registration study"
+    )
+    return [r for rows in per_scan for r in rows]
+
+
+@functools.cache
+def _library_model(name: str) -> Model:
+    return study_models([name])[name]
+
+
+def _study_task(ls: LabelledScan, methods: Sequence[str], seed: int) -> list[dict[str, Any]]:
+    return _scan_rows(ls, methods, _library_model(ls.model), seed)
+
+
+def _scan_rows(
+    ls: LabelledScan, methods: Sequence[str], model: Model, seed: int
+) -> list[dict[str, Any]]:
+    """The rows of one scan, one per method (see :func:`run_study`)."""
     rows = []
-    for ls in scans:
-        model = models[ls.model]
-        sym = model_symmetries(model)
-        for method in methods:
-            if method == "prior" and ls.belt2scanner is None:
-                continue
-            row: dict[str, Any] = {
-                "source": ls.source,
-                "scan": ls.name,
-                "model": ls.model,
-                "method": method,
-                "points": len(ls.points),
-            }
-            if method == "reference":
-                T, seconds = reference_pose(model, ls, seed)
-                row.update(status=None, seconds=seconds)
-            else:
-                res = register(
-                    model,
-                    ls.points,
-                    method,
-                    seed=seed,
-                    belt2scanner=ls.belt2scanner if method == "prior" else None,
-                    viewpoint=ls.viewpoint,
-                )
-                T = res.model2scanner
-                c = res.candidates[0]
-                row.update(
-                    status=res.status,
-                    reason=res.reason,
-                    seconds=res.seconds,
-                    fitness=res.fitness,
-                    coverage=res.coverage,
-                    seen_through=c.seen_through,
-                    inside=c.inside,
-                    noise_ratio=c.sigma_mm / max(res.scan["noise_mm"], 1e-12),
-                    outliers=res.scan["outlier_fraction"],
-                    runner_up_evidence=(
-                        res.candidates[1].evidence if len(res.candidates) > 1 else None
-                    ),
-                    chosen_right=None,
-                    warnings=len(res.warnings),
-                )
-            if ls.truth is None:
-                row.update(
-                    rotation_deg=np.nan, translation_mm=np.nan, target_mm=np.nan, right=False
-                )
-                if ls.part_truth is not None:  # does the wrong model sit where the part is?
-                    e = pose_errors(T, ls.part_truth, model, None, sym)
-                    row["at_part_pose"] = bool(
-                        e["rotation_deg"] < RIGHT_DEG and e["translation_mm"] < RIGHT_MM
-                    )
-            else:
-                e = pose_errors(T, ls.truth, model, ls.target, sym)
-                row.update(
-                    rotation_deg=e["rotation_deg"],
-                    translation_mm=e["translation_mm"],
-                    target_mm=e.get("target_mm", np.nan),
-                    right=bool(e["rotation_deg"] < RIGHT_DEG and e["translation_mm"] < RIGHT_MM),
-                )
-            row["ok"] = row["status"] == "ok"
-            row["wrong_ok"] = row["ok"] and not row["right"]
-            row["precise"] = bool(
-                row["right"]
-                and row["rotation_deg"] < SUCCESS_DEG
-                and (np.isnan(row["target_mm"]) or row["target_mm"] < SUCCESS_MM)
+    sym = model_symmetries(model)
+    for method in methods:
+        if method == "prior" and ls.belt2scanner is None:
+            continue
+        row: dict[str, Any] = {
+            "source": ls.source,
+            "scan": ls.name,
+            "model": ls.model,
+            "method": method,
+            "points": len(ls.points),
+        }
+        if method == "reference":
+            T, seconds = reference_pose(model, ls, seed)
+            row.update(status=None, seconds=seconds)
+        else:
+            res = register(
+                model,
+                ls.points,
+                method,
+                seed=seed,
+                belt2scanner=ls.belt2scanner if method == "prior" else None,
+                viewpoint=ls.viewpoint,
             )
-            rows.append(row)
+            T = res.model2scanner
+            c = res.candidates[0]
+            row.update(
+                status=res.status,
+                reason=res.reason,
+                seconds=res.seconds,
+                fitness=res.fitness,
+                coverage=res.coverage,
+                seen_through=c.seen_through,
+                inside=c.inside,
+                noise_ratio=c.sigma_mm / max(res.scan["noise_mm"], 1e-12),
+                outliers=res.scan["outlier_fraction"],
+                runner_up_evidence=(
+                    res.candidates[1].evidence if len(res.candidates) > 1 else None
+                ),
+                chosen_right=None,
+                warnings=len(res.warnings),
+            )
+        if ls.truth is None:
+            row.update(rotation_deg=np.nan, translation_mm=np.nan, target_mm=np.nan, right=False)
+            if ls.part_truth is not None:  # does the wrong model sit where the part is?
+                e = pose_errors(T, ls.part_truth, model, None, sym)
+                row["at_part_pose"] = bool(
+                    e["rotation_deg"] < RIGHT_DEG and e["translation_mm"] < RIGHT_MM
+                )
+        else:
+            e = pose_errors(T, ls.truth, model, ls.target, sym)
+            row.update(
+                rotation_deg=e["rotation_deg"],
+                translation_mm=e["translation_mm"],
+                target_mm=e.get("target_mm", np.nan),
+                right=bool(e["rotation_deg"] < RIGHT_DEG and e["translation_mm"] < RIGHT_MM),
+            )
+        row["ok"] = row["status"] == "ok"
+        row["wrong_ok"] = row["ok"] and not row["right"]
+        row["precise"] = bool(
+            row["right"]
+            and row["rotation_deg"] < SUCCESS_DEG
+            and (np.isnan(row["target_mm"]) or row["target_mm"] < SUCCESS_MM)
+        )
+        rows.append(row)
     return rows
 
 
@@ -325,10 +344,9 @@ def noise_study(
     as :func:`run_study`'s with ``noise_scale``."""
     rows = []
     seeds = list(seeds)
-    models = study_models([part])
     for scale in scales:
         scans = list(twin_scans([part], seeds, scaled_scanner(scale)))
-        for row in run_study(scans, methods, models):
+        for row in run_study(scans, methods):
             rows.append({**row, "noise_scale": scale})
     return rows
 
@@ -467,9 +485,9 @@ def registration_trials(
     """Twin scans of one part at random placements, registered with every method, the belt
     given (notebook 02's sensitivity study). Rows as :func:`run_study`'s."""
     scans = list(twin_scans([part.name], seeds, scanner or ScannerModel()))
+    if voxel_size is None:  # a library part: its model built per worker
+        return run_study(scans, methods, None if model is None else {part.name: model})
     models = {part.name: model or Model.from_part(part)}
-    if voxel_size is None:
-        return run_study(scans, methods, models)
     rows = []
     for ls in scans:
         for method in methods:

@@ -16,6 +16,7 @@ from . import paper
 from .camera import CameraModel, Lighting, PlateFace, model2camera, render
 from .inspection import area_mm2, measure_mark, pooled_table2
 from .motion import ERROR_SOURCES, ErrorModel
+from .parallel import map_tasks
 from .parts import Part
 from .pipeline import InspectionRun, run_inspection
 
@@ -39,15 +40,15 @@ def inspection_runs(
 ) -> dict[str, list[InspectionRun]]:
     """Whole simulated inspections, one per seed and method, on the same runs."""
     seeds = list(seeds)
-    return {
-        m: [
-            run_inspection(
-                part, seed=s, method=m, errors=errors, lighting=lighting, max_images=max_images
-            )
-            for s in seeds
-        ]
-        for m in methods
-    }
+    tasks = [(part, s, m, errors, lighting, max_images) for m in methods for s in seeds]
+    runs = map_tasks(_inspection_task, tasks, desc="inspections")  # one Dask task each
+    return {m: runs[k * len(seeds) : (k + 1) * len(seeds)] for k, m in enumerate(methods)}
+
+
+def _inspection_task(part, seed, method, errors, lighting, max_images) -> InspectionRun:
+    return run_inspection(
+        part, seed=seed, method=method, errors=errors, lighting=lighting, max_images=max_images
+    )
 
 
 TABLE2_ROWS = {
@@ -163,6 +164,62 @@ def paper_area_bias(
     return rows
 
 
+# --------------------------------------------------------------------------- the time window
+
+
+#: The columns of :func:`window_trials`' rows.
+WINDOW_COLUMNS = (
+    "speed_mm_s",
+    "box_t1_s",
+    "box_t2_s",
+    "box_duration_s",
+    "robot_t1_s",
+    "robot_t2_s",
+    "robot_duration_s",
+)
+
+
+def window_trials(
+    part: Part,
+    cell,
+    robot_name: str,
+    settings,
+    seeds: Iterable[int],
+    speeds_mm_s: Sequence[float],
+    working_range_x_mm: tuple[float, float],
+) -> tuple[np.ndarray, int]:
+    """Notebook 04's study: random placements of the part, each scanned and planned with the
+    cell's calibration, then the box window (Eqs. 9-11 with the working range) and the
+    robot's own window at each belt speed. Returns rows (``WINDOW_COLUMNS``; speed by speed,
+    placements in seed order) and the number of placements that could be planned. One Dask
+    task per placement."""
+    speeds = tuple(float(v) for v in speeds_mm_s)
+    tasks = [(part, cell, robot_name, settings, s, speeds, working_range_x_mm) for s in seeds]
+    per_seed = [r for r in map_tasks(_window_task, tasks, desc="window trials") if r]
+    rows = [r[k] for k in range(len(speeds)) for r in per_seed]
+    return np.array(rows, dtype=float).reshape(-1, len(WINDOW_COLUMNS)), len(per_seed)
+
+
+def _window_task(part, cell, robot_name, settings, seed, speeds, working_range_x_mm):
+    from .pipeline import plan_inspection
+    from .robot import Robot
+    from .scanner import scan_part
+    from .timing import box_window, robot_window
+
+    robot = Robot(robot_name)
+    scan = scan_part(part, seed=seed)
+    plan = plan_inspection(part, scan.points_in_scanner, cell, robot, settings)
+    if plan.target is None:
+        return []
+    cam = plan.target.camera2robot()
+    rows = []
+    for v in speeds:
+        box = box_window(cam[:3, 3], v, working_range_x_mm)
+        rw = robot_window(robot, cam, v, horizon_s=min(120.0, 4000.0 / v), step_s=5.0 / v)
+        rows.append([v, box.t1, box.t2, box.duration_s, rw.t1, rw.t2, rw.duration_s])
+    return rows
+
+
 # --------------------------------------------------------------------------- the error budget
 
 
@@ -178,10 +235,13 @@ def error_budget(
     full = ErrorModel()
     cases = {"none": ErrorModel.none()} | {n: full.only(n) for n in ERROR_SOURCES} | {"all": full}
     seeds = list(seeds)
+    keys = [(name, m, s) for name in cases for m in methods for s in seeds]
+    tasks = [(part, s, m, cases[name], lighting, max_images) for name, m, s in keys]
+    runs = dict(zip(keys, map_tasks(_inspection_task, tasks, desc="error budget"), strict=True))
     out: dict[str, dict[str, tuple[float, float]]] = {m: {} for m in methods}
-    for name, err in cases.items():
-        for m, rs in inspection_runs(part, seeds, methods, err, lighting, max_images).items():
-            t = pooled_table2([r for r in rs if r.ok])
+    for name in cases:
+        for m in methods:
+            t = pooled_table2([runs[name, m, s] for s in seeds if runs[name, m, s].ok])
             out[m][name] = (t["relative_speed_mm_s"]["average"], t["area_error_percent"]["average"])
     return out
 
@@ -191,12 +251,18 @@ def misalignment_blur(
 ) -> list[float]:
     """The paper method's open-loop relative speed (mm/s) with the belt misaligned by each
     delta and every other source off: what a calibration's rotation error does."""
-    out = []
-    for d in deltas_deg:
-        err = replace(ErrorModel.none(), belt_direction_deg=d)
-        runs = inspection_runs(part, seeds, ("paper",), err, None, max_images)["paper"]
-        out.append(pooled_table2(runs)["relative_speed_mm_s"]["average"])
-    return out
+    seeds = list(seeds)
+    tasks = [
+        (part, s, "paper", replace(ErrorModel.none(), belt_direction_deg=d), None, max_images)
+        for d in deltas_deg
+        for s in seeds
+    ]
+    runs = map_tasks(_inspection_task, tasks, desc="misalignment")
+    n = len(seeds)
+    return [
+        pooled_table2(runs[k * n : (k + 1) * n])["relative_speed_mm_s"]["average"]
+        for k in range(len(deltas_deg))
+    ]
 
 
 def budget_rows(results: dict[str, dict[str, tuple[float, float]]]) -> tuple[list, list]:

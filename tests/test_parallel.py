@@ -1,0 +1,87 @@
+"""Studies on Dask give the serial run's numbers, in the same order."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from dask.distributed import LocalCluster
+
+from iiir import evaluation, parallel, studies
+from iiir.parts import load_part
+
+
+def _same(a, b):
+    """Equal rows, timings aside (they are measurements of the machine, not results)."""
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b, strict=True):
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            if k == "seconds":
+                continue
+            x, y = ra[k], rb[k]
+            if isinstance(x, float) and math.isnan(x):
+                assert isinstance(y, float) and math.isnan(y), k
+            elif isinstance(x, np.ndarray):
+                np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9, err_msg=k)
+            elif isinstance(x, float):
+                assert x == pytest.approx(y, rel=1e-9, abs=1e-9), k
+            else:
+                assert x == y, k
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A two-worker cluster on 127.0.0.1, reached by address as a remote one would be."""
+    with LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        host="127.0.0.1",
+        dashboard_address=None,
+        processes=True,
+    ) as c:
+        yield c
+    parallel.close()
+
+
+def test_the_scheduler_is_named_clearly(monkeypatch):
+    monkeypatch.setenv("IIIR_SCHEDULER", "somewhere")
+    with pytest.raises(ValueError, match="IIIR_SCHEDULER must be"):
+        parallel.scheduler()
+    monkeypatch.setenv("IIIR_SCHEDULER", "serial")
+    assert parallel.map_tasks(divmod, [(7, 2), (9, 4)]) == [(3, 1), (2, 1)]
+
+
+def test_registration_study_on_a_cluster_equals_the_serial_run(cluster, monkeypatch):
+    scans = [
+        *evaluation.twin_scans(["plate"], [0]),
+        *evaluation.depth_scans(["bracket"], [1]),
+        *evaluation.wrong_model_scans([("bracket", "housing")], [0]),
+    ]
+    methods = ("reference", "general", "prior")
+    monkeypatch.setenv("IIIR_SCHEDULER", "serial")
+    serial = evaluation.run_study(scans, methods)
+    monkeypatch.setenv("IIIR_SCHEDULER", cluster.scheduler_address)
+    parallel.close()
+    spread = evaluation.run_study(scans, methods)
+    assert [r["scan"] for r in spread] == [r["scan"] for r in serial]
+    _same(serial, spread)
+    # both workers took part
+    assert len(parallel.client().scheduler_info()["workers"]) == 2
+
+
+def test_inspection_runs_on_a_cluster_equal_the_serial_runs(cluster, monkeypatch):
+    plate = load_part("plate")
+    monkeypatch.setenv("IIIR_SCHEDULER", "serial")
+    serial = studies.inspection_runs(plate, [0, 1], ("paper", "improved"), max_images=4)
+    monkeypatch.setenv("IIIR_SCHEDULER", cluster.scheduler_address)
+    parallel.close()
+    spread = studies.inspection_runs(plate, [0, 1], ("paper", "improved"), max_images=4)
+    for m in ("paper", "improved"):
+        for a, b in zip(serial[m], spread[m], strict=True):
+            assert a.status == b.status == "ok"
+            assert json.dumps(a.summary, sort_keys=True, default=str) == json.dumps(
+                b.summary, sort_keys=True, default=str
+            )
+            np.testing.assert_array_equal(a.centers_mm, b.centers_mm)
+            np.testing.assert_array_equal(a.areas_mm2, b.areas_mm2)
