@@ -718,27 +718,42 @@ def error_study(
     draw. Also returns ``"crb"``, the Cramer-Rao RMS error of each draw's
     geometry (what no unbiased method can beat on average).
     """
+    from .parallel import map_tasks
+
+    methods = tuple(methods)
+    tasks = [(twin, n, seed + 2 * k, methods, layout) for k in range(trials)]
+    per_trial = map_tasks(_error_trial, tasks, desc="calibration trials")  # one task a trial
+    keys = (*methods, "crb")
+    return {key: np.array([t[i] for t in per_trial]) for i, key in enumerate(keys)}
+
+
+def _error_trial(twin: CalibrationTwin, n: int, seed: int, methods, layout: str) -> list[float]:
+    """One trial of :func:`error_study`: each method's RMS error, then the Cramer-Rao one."""
     grid = twin.grid(7)
-    out: dict[str, list[float]] = {m: [] for m in methods} | {"crb": []}
-    sigma = twin.noise_covariance_in_scanner()
-    for k in range(trials):
-        p, q, q_true = twin.simulate(n, seed=seed + 2 * k, layout=layout)
-        for m in methods:
-            e = transformation_error(get_fit(m)(p, q), twin.scanner2robot, grid)
-            out[m].append(float(np.sqrt(np.mean(e**2))))
-        crb = cramer_rao_covariance(q_true, twin.scanner2robot, sigma)
-        e = point_error_from_covariance(crb, twin.scanner2robot, grid)
-        out["crb"].append(float(np.sqrt(np.mean(e**2))))
-    return {k: np.asarray(v) for k, v in out.items()}
+    p, q, q_true = twin.simulate(n, seed=seed, layout=layout)
+    out = []
+    for m in methods:
+        e = transformation_error(get_fit(m)(p, q), twin.scanner2robot, grid)
+        out.append(float(np.sqrt(np.mean(e**2))))
+    crb = cramer_rao_covariance(q_true, twin.scanner2robot, twin.noise_covariance_in_scanner())
+    e = point_error_from_covariance(crb, twin.scanner2robot, grid)
+    out.append(float(np.sqrt(np.mean(e**2))))
+    return out
 
 
 def residual_statistics_spread(
     twin: CalibrationTwin, n: int = 100, trials: int = 500, method: str = "lsa", seed: int = 0
 ) -> dict[str, dict[str, np.ndarray]]:
     """Table 1's statistics over many simulated experiments: how much they vary by chance."""
-    draws = []
-    for k in range(trials):
-        p, q, _ = twin.simulate(n, seed=seed + 2 * k)
-        draws.append(residual_statistics(residuals(p, q, get_fit(method)(p, q))))
+    from .parallel import map_tasks
+
+    tasks = [(twin, n, seed + 2 * k, method) for k in range(trials)]
+    draws = map_tasks(_residual_trial, tasks, desc="Table 1 draws")  # one task a trial
     keys = ("x", "y", "z", "euclidean")
     return {key: {s: np.array([d[key][s] for d in draws]) for s in ("mean", "std")} for key in keys}
+
+
+def _residual_trial(twin: CalibrationTwin, n: int, seed: int, method: str) -> dict:
+    """One simulated experiment of :func:`residual_statistics_spread`."""
+    p, q, _ = twin.simulate(n, seed=seed)
+    return residual_statistics(residuals(p, q, get_fit(method)(p, q)))

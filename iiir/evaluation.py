@@ -536,56 +536,66 @@ def normal_trials(
     points; a fit that fails (too few points) is a row with ``angle_deg`` NaN
     and the reason.
     """
+    scanner = scanner or ScannerModel()
+    seeds = list(seeds)
+    if model is not None:  # the caller's own model: here, in this process
+        per_seed = [_normal_seed(part, radii_mm, s, scanner, model) for s in seeds]
+    else:  # one Dask task per seed (iiir.parallel)
+        tasks = [(part, tuple(radii_mm), s, scanner) for s in seeds]
+        per_seed = map_tasks(_normal_seed, tasks, desc="normal trials")
+    return [r for rows in per_seed for r in rows]
+
+
+def _normal_seed(part, radii_mm, seed, scanner, model=None) -> list[dict[str, Any]]:
+    """The rows of one seed of :func:`normal_trials`."""
     from .registration import carry_normal, carry_target
     from .targeting import angle_deg, fit_normal_lsa
 
-    scanner = scanner or ScannerModel()
     model = model or Model.from_part(part)
     cell = Cell.twin()
     b2s = cell.belt2scanner()
     rows = []
-    for seed in seeds:
-        scan = scan_part(part, seed=seed, scanner=scanner)
-        pts = scan.points_in_scanner
-        res = register(model, pts, "prior", belt2scanner=b2s, viewpoint=cell.viewpoints_in_scanner)
-        truth = carry_normal(scan.model2scanner, part.normal_in_model)
-        p_t = carry_target(res.model2scanner, part.target_in_model)
-        carried = carry_normal(res.model2scanner, part.normal_in_model)
-        noise = scanner.noise_at(np.array([p_t[2]]))[0]
-        rows.append(
-            {
-                "seed": seed,
-                "method": "model",
-                "radius_mm": np.nan,
-                "n_points": 0,
-                "angle_deg": float(np.degrees(np.arccos(np.clip(carried @ truth, -1, 1)))),
-                "registration": res.status,
-            }
-        )
-        for r in radii_mm:
-            for method, kw in (("lsa", {}), ("weighted", {"noise_mm": noise})):
-                try:
-                    fit = fit_normal_lsa(pts, p_t, carried, r, **kw)
-                    rows.append(
-                        {
-                            "seed": seed,
-                            "method": method,
-                            "radius_mm": r,
-                            "n_points": fit.n_points,
-                            "angle_deg": angle_deg(fit.normal, truth),
-                            "registration": res.status,
-                        }
-                    )
-                except ValueError as exc:
-                    rows.append(
-                        {
-                            "seed": seed,
-                            "method": method,
-                            "radius_mm": r,
-                            "n_points": 0,
-                            "angle_deg": np.nan,
-                            "reason": str(exc),
-                            "registration": res.status,
-                        }
-                    )
+    scan = scan_part(part, seed=seed, scanner=scanner)
+    pts = scan.points_in_scanner
+    res = register(model, pts, "prior", belt2scanner=b2s, viewpoint=cell.viewpoints_in_scanner)
+    truth = carry_normal(scan.model2scanner, part.normal_in_model)
+    p_t = carry_target(res.model2scanner, part.target_in_model)
+    carried = carry_normal(res.model2scanner, part.normal_in_model)
+    noise = scanner.noise_at(np.array([p_t[2]]))[0]
+    rows.append(
+        {
+            "seed": seed,
+            "method": "model",
+            "radius_mm": np.nan,
+            "n_points": 0,
+            "angle_deg": float(np.degrees(np.arccos(np.clip(carried @ truth, -1, 1)))),
+            "registration": res.status,
+        }
+    )
+    for r in radii_mm:
+        for method, kw in (("lsa", {}), ("weighted", {"noise_mm": noise})):
+            try:
+                fit = fit_normal_lsa(pts, p_t, carried, r, **kw)
+                rows.append(
+                    {
+                        "seed": seed,
+                        "method": method,
+                        "radius_mm": r,
+                        "n_points": fit.n_points,
+                        "angle_deg": angle_deg(fit.normal, truth),
+                        "registration": res.status,
+                    }
+                )
+            except ValueError as exc:
+                rows.append(
+                    {
+                        "seed": seed,
+                        "method": method,
+                        "radius_mm": r,
+                        "n_points": 0,
+                        "angle_deg": np.nan,
+                        "reason": str(exc),
+                        "registration": res.status,
+                    }
+                )
     return rows

@@ -85,3 +85,20 @@ def test_inspection_runs_on_a_cluster_equal_the_serial_runs(cluster, monkeypatch
             )
             np.testing.assert_array_equal(a.centers_mm, b.centers_mm)
             np.testing.assert_array_equal(a.areas_mm2, b.areas_mm2)
+
+
+def test_calibration_and_normal_trials_on_a_cluster_equal_the_serial_ones(cluster, monkeypatch):
+    from iiir import calibration as cal
+
+    twin = cal.CalibrationTwin()
+    plate = load_part("plate")
+    monkeypatch.setenv("IIIR_SCHEDULER", "serial")
+    serial = cal.error_study(twin, 30, 6, seed=5)
+    normals = evaluation.normal_trials(plate, [20.0], [0, 1])
+    monkeypatch.setenv("IIIR_SCHEDULER", cluster.scheduler_address)
+    parallel.close()
+    spread = cal.error_study(twin, 30, 6, seed=5)
+    assert serial.keys() == spread.keys() and len(serial["lsa"]) == 6
+    for k in serial:
+        np.testing.assert_array_equal(serial[k], spread[k])
+    _same(normals, evaluation.normal_trials(plate, [20.0], [0, 1]))
