@@ -7,6 +7,11 @@ the general method and, where the belt is known, the belt prior. Per source
 and method: right poses, ok, ok and right, wrong ok, statuses and median
 time. The last line reads ``wrong ok: K of N``.
 
+The scans are registered as one Dask task each (``iiir.parallel``): on a local cluster
+sized to this machine by default, on an existing cluster with
+``IIIR_SCHEDULER=tcp://HOST:PORT``, in this process with ``IIIR_SCHEDULER=serial``; the
+rows are the same either way.
+
 Usage: python benchmarks/study_registration.py [--seeds N] [--crops N] [--methods a,b]
 """
 
