@@ -200,6 +200,73 @@ def window_trials(
     return np.array(rows, dtype=float).reshape(-1, len(WINDOW_COLUMNS)), len(per_seed)
 
 
+WINDOW_HEADER = [
+    "V (mm/s)",
+    "box t1 (s)",
+    "box t2 (s)",
+    "box duration (s)",
+    "robot t1 (s)",
+    "robot t2 (s)",
+    "robot duration (s)",
+]
+
+
+def window_medians(rows: np.ndarray) -> list[list[float]]:
+    """Per belt speed, the median of every column of :func:`window_trials`' rows (the
+    table under ``WINDOW_HEADER``)."""
+    return [
+        [float(v), *np.nanmedian(rows[rows[:, 0] == v, 1:], axis=0).tolist()]
+        for v in np.unique(rows[:, 0])
+    ]
+
+
+def follow_window(robot, plan, speed: float, rate_hz: float = 60.0):
+    """The camera following the plan's target through the robot's window at ``rate_hz``:
+    (times, camera poses in R, the trajectory IK, joint speeds)."""
+    from .timing import carried_poses
+
+    tt = np.arange(plan.robot.t1, plan.robot.t2, 1 / rate_hz)
+    path = carried_poses(plan.target.camera2robot(), tt, speed)
+    ik = robot.ik_trajectory(path, "camera")
+    vel, _ = robot.joint_rates(ik.joints, 1 / rate_hz)
+    return tt, path, ik, vel
+
+
+def window_records(plan, rows: np.ndarray, speed: float) -> list[dict[str, Any]]:
+    """Notebook 04's rows of SUMMARY.md: the belt speed, the bundled placement's box and
+    robot windows, the median durations over placements at ``speed``."""
+    at = rows[rows[:, 0] == speed]
+    return [
+        summary_row(
+            "belt speed V",
+            "input",
+            "mm/s",
+            paper.BELT_SPEED_MM_S,
+            speed,
+            None,
+            "along +X of R; the paper's value, set in the twin",
+        ),
+        summary_row(
+            "box window t1 / t2 (bundled placement, x in [-300, 300] mm)",
+            "measured",
+            "s",
+            None,
+            f"{plan.box.t1:.2f} / {plan.box.t2:.2f}",
+            f"{plan.robot.t1:.2f} / {plan.robot.t2:.2f}",
+            "improved = the robot's own window (reach, one branch, joint speeds)",
+        ),
+        summary_row(
+            "median window duration over placements",
+            "measured",
+            "s",
+            None,
+            float(np.nanmedian(at[:, 3])),
+            float(np.nanmedian(at[:, 6])),
+            "box against robot window",
+        ),
+    ]
+
+
 def _window_task(part, cell, robot_name, settings, seed, speeds, working_range_x_mm):
     from .pipeline import plan_inspection
     from .robot import Robot

@@ -38,3 +38,83 @@ def test_inspection_runs_keep_seeds_and_methods_apart():
     assert all(r.method == m for m in runs for r in runs[m])
     again = studies.inspection_runs(plate, [4], ("improved",), max_images=3)["improved"][0]
     np.testing.assert_array_equal(again.areas_mm2, runs["improved"][1].areas_mm2)
+
+
+def test_window_medians_and_records_come_from_the_rows():
+    rows = np.array(
+        [
+            [33.8, 1.0, 11.0, 10.0, 2.0, 42.0, 40.0],
+            [33.8, 3.0, 15.0, 12.0, 4.0, 64.0, 60.0],
+            [67.6, 0.5, 5.5, 5.0, 1.0, 21.0, 20.0],
+        ]
+    )
+    table = studies.window_medians(rows)
+    assert table == [
+        [33.8, 2.0, 13.0, 11.0, 3.0, 53.0, 50.0],
+        [67.6, 0.5, 5.5, 5.0, 1.0, 21.0, 20.0],
+    ]
+    assert len(studies.WINDOW_HEADER) == rows.shape[1]
+
+    class W:  # a window's ends
+        def __init__(self, t1, t2):
+            self.t1, self.t2 = t1, t2
+
+    class P:  # what window_records reads of a plan
+        box, robot = W(9.64, 27.39), W(17.5, 58.0)
+
+    rec = studies.window_records(P(), rows, 33.8)
+    assert [r["kind"] for r in rec] == ["input", "measured", "measured"]
+    assert rec[1]["reproduced"] == "9.64 / 27.39" and rec[1]["improved"] == "17.50 / 58.00"
+    assert rec[2]["reproduced"] == 11.0 and rec[2]["improved"] == 50.0
+
+
+def test_window_figures_draw_what_they_are_given():
+    from iiir import figures
+
+    rows = np.array(
+        [[33.8, 1.0, 11.0, 10.0, 2.0, 42.0, 40.0], [67.6, 0.5, 5.5, 5.0, 1.0, 21.0, 20.0]]
+    )
+    fig = figures.box_vs_robot_windows(rows, 1)
+    xy = [c.get_offsets() for c in fig.axes[0].collections]
+    np.testing.assert_array_equal(xy[0], [[10.0, 40.0]])
+    np.testing.assert_array_equal(xy[1], [[5.0, 20.0]])
+    t = np.linspace(0, 1, 5)
+    q = np.tile(np.radians([10, 20, 30, 40, 50, 60]), (5, 1))
+    fig = figures.joint_motion(t, q, np.ones((5, 6)), np.full(6, 2.0))
+    np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), 10.0)
+    np.testing.assert_allclose(fig.axes[1].lines[0].get_ydata(), 0.5)
+
+
+def test_follow_window_solves_every_pose_of_the_plan():
+    plate, cell = load_part("plate"), Cell.twin()
+    robot = Robot("abb_irb2400")
+    plan = plan_inspection(
+        plate, scan_part(plate, seed=0).points_in_scanner, cell, robot, PlanSettings(dt_s=0.5)
+    )
+    tt, path, ik, vel = studies.follow_window(robot, plan, 33.8, rate_hz=10.0)
+    assert len(tt) == len(path) == len(ik.joints) == len(vel)
+    np.testing.assert_allclose(np.diff(tt), 0.1)
+    assert ik.success.all() and ik.position_error_mm.max() < 1e-3
+    # the camera moves with the belt: 33.8 mm/s along +X
+    np.testing.assert_allclose(np.diff(path[:, 0, 3]), 3.38, atol=1e-9)
+
+
+#: Notebooks thinned to prose and calls (issue: at most 60 code lines each).
+THIN = ("04_time_window", "05_inspection", "07_error_budget")
+
+
+def test_thin_notebooks_stay_thin():
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "notebooks"
+    for name in THIN:
+        nb = json.loads((root / f"{name}.ipynb").read_text())
+        lines = [
+            t
+            for c in nb["cells"]
+            if c["cell_type"] == "code"
+            for t in (x.strip() for x in "".join(c["source"]).splitlines())
+            if t and not t.startswith("#")
+        ]
+        assert len(lines) <= 60, (name, len(lines))
