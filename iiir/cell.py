@@ -279,6 +279,16 @@ class Cell:
             name="iiir twin (scanner2robot: the bundled calibration run, weighted fit)",
         )
 
+    def registration_inputs(self) -> dict[str, Any]:
+        """What the cell tells a registration (``register(model, scan, **these)``, as
+        ``iiir register --cell`` does): the belt in S, the scanner's viewpoint(s), its noise
+        along the viewing axis. Each is None where the cell does not know it."""
+        return {
+            "belt2scanner": self.belt2scanner(),
+            "viewpoint": self.viewpoints_in_scanner,
+            "noise_mm": self.depth_noise_mm,
+        }
+
     @property
     def depth_noise_mm(self) -> float | None:
         """The scanner's noise along its viewing axis (the registration's noise)."""

@@ -273,6 +273,44 @@ def _scan_rows(
     return rows
 
 
+#: The columns of notebook 02's table of :func:`summarise`'s rows.
+SUMMARY_COLUMNS = (
+    "source",
+    "method",
+    "n",
+    "success",
+    "ok",
+    "ok_and_right",
+    "wrong_ok",
+    "ambiguous",
+    "failed",
+    "rotation_deg_median",
+    "target_mm_median",
+    "seconds_median",
+)
+
+
+def summary_table(summary: list[dict]) -> tuple[list[str], list[list]]:
+    """(header, rows) of :func:`summarise`'s output, one row per source and method."""
+    return list(SUMMARY_COLUMNS), [[s[k] for k in SUMMARY_COLUMNS] for s in summary]
+
+
+def symmetry_table(models: dict[str, Model]) -> tuple[list[str], list[list]]:
+    """(header, rows): each model's own symmetries, as :func:`model_symmetries` finds them."""
+    rows = []
+    for name, m in models.items():
+        s = model_symmetries(m)
+        rows.append([name, len(s.turns), len(s.continuous_axes), s.tolerance_mm])
+    return ["model", "symmetry turns", "continuous axes", "tolerance (mm)"], rows
+
+
+def right_up_to(noise_rows: list[dict]) -> float | None:
+    """The largest noise scale of :func:`noise_study` at which every scan came back right."""
+    scales = sorted({r["noise_scale"] for r in noise_rows})
+    ok = [s for s in scales if all(r["right"] for r in noise_rows if r["noise_scale"] == s)]
+    return max(ok, default=None)
+
+
 def summarise(rows: list[dict[str, Any]], by: Sequence[str] = ("source", "method")) -> list[dict]:
     """Per group: scans, success (right pose, whatever the status), ok, ok and right, wrong
     ok, ambiguous, failed, median errors and median time."""

@@ -196,9 +196,7 @@ def plan_inspection(
         scan_points,
         settings.registration_method,
         seed=settings.seed,
-        belt2scanner=cell.belt2scanner(),
-        viewpoint=cell.viewpoints_in_scanner,
-        noise_mm=cell.depth_noise_mm,
+        **cell.registration_inputs(),
     )
     base = {"speed_mm_s": float(speed), "direction": d, "registration": reg}
     if reg.status != "ok":

@@ -115,6 +115,8 @@ class Lab:
                 # restored from a user's earlier sessions
                 f"--LabApp.user_settings_dir={settings}",
                 f"--LabApp.workspaces_dir={Path(self.runtime) / 'workspaces'}",
+                # checkpoints in the runtime folder too: nothing is left beside the notebooks
+                f"--FileCheckpoints.checkpoint_dir={Path(self.runtime) / 'checkpoints'}",
             ],
             env=self.env,
             stdout=self.log,

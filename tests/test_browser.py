@@ -114,3 +114,11 @@ def test_the_checks_can_fail(lab):
     assert lab.wait_for_dialog(5.0) >= 1
     lab.close_dialogs()
     assert lab.wait_for_dialog(0.5) == 0
+
+
+def test_nothing_is_left_beside_the_notebooks(lab):
+    """Checkpoints go to the server's runtime folder; no notebook is saved (no outputs)."""
+    assert not (ROOT / "notebooks" / ".ipynb_checkpoints").exists()
+    for nb in NOTEBOOKS:
+        cells = json.loads((ROOT / "notebooks" / nb).read_text())["cells"]
+        assert not any(c.get("outputs") for c in cells if c["cell_type"] == "code"), nb

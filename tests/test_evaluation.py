@@ -50,3 +50,26 @@ def test_summary_counts_match_the_rows():
     assert s["n"] == 4 and s["success"] == 0.5 and s["ok"] == 0.5 and s["ok_and_right"] == 0.25
     assert s["wrong_ok"] == 1 and s["wrong_ok_at_part_pose"] == 0
     assert s["ambiguous"] == 0.25 and s["failed"] == 0.25 and s["seconds_median"] == 2.5
+
+
+def test_tables_of_the_study():
+    from iiir.cell import Cell
+    from iiir.parts import load_part
+    from iiir.registration import Model
+
+    header, rows = ev.symmetry_table({"bracket": Model.from_part(load_part("bracket"))})
+    assert header[0] == "model" and rows == [["bracket", 0, 0, rows[0][3]]]
+    summary = [dict.fromkeys(ev.SUMMARY_COLUMNS, 1) | {"source": "twin", "method": "general"}]
+    header, table = ev.summary_table(summary)
+    assert header == list(ev.SUMMARY_COLUMNS) and table[0][:3] == ["twin", "general", 1]
+    noise = [
+        {"noise_scale": s, "right": r}
+        for s, r in [(0.1, True), (0.1, True), (0.5, True), (1.0, False), (1.0, True)]
+    ]
+    assert ev.right_up_to(noise) == 0.5
+    assert ev.right_up_to([{"noise_scale": 1.0, "right": False}]) is None
+    cell = Cell.twin()
+    got = cell.registration_inputs()
+    np.testing.assert_array_equal(got["belt2scanner"], cell.belt2scanner())
+    np.testing.assert_array_equal(got["viewpoint"], cell.viewpoints_in_scanner)
+    assert got["noise_mm"] == cell.depth_noise_mm

@@ -39,15 +39,7 @@ def _model(models, name):
 
 def _register(model, scan, method=None, cell=CELL, **kw):
     """What `iiir register --cell` does: the cell's belt, cameras and scanner noise."""
-    return register(
-        model,
-        scan.points_in_scanner,
-        method,
-        belt2scanner=cell.belt2scanner(),
-        viewpoint=cell.viewpoints_in_scanner,
-        noise_mm=cell.depth_noise_mm,
-        **kw,
-    )
+    return register(model, scan.points_in_scanner, method, **cell.registration_inputs(), **kw)
 
 
 def _errors(res, scan, model, part):
