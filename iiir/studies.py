@@ -164,6 +164,90 @@ def paper_area_bias(
     return rows
 
 
+# --------------------------------------------------------------------------- the normal
+
+NORMAL_HEADER = ["radius (mm)", "LSA RMS (deg)", "weighted RMS (deg)"]
+
+
+def normal_by_radius(rows: list[dict], radii: Sequence[float]) -> tuple[list[list], float]:
+    """Notebook 03: the RMS angle error per fitting radius of the LSA and weighted plane fits
+    (rows under ``NORMAL_HEADER``), and the model normal's RMS error, from
+    :func:`iiir.evaluation.normal_trials`' rows."""
+
+    def err(method, radius=None):
+        return rms(
+            r["angle_deg"]
+            for r in rows
+            if r["method"] == method and (radius is None or r["radius_mm"] == radius)
+        )
+
+    return [[rad, err("lsa", rad), err("weighted", rad)] for rad in radii], err("model")
+
+
+def normal_robustness(
+    part: Part, noise_scales: Sequence[float], outliers_percent: Sequence[float], seeds
+) -> dict[str, dict[str, list[float]]]:
+    """Notebook 03: the RMS normal error (20 mm fits, and the carried model normal) as the
+    scanner's noise grows (x Table 1) and as outliers are added (percent)."""
+    from .evaluation import normal_trials, scaled_scanner
+
+    seeds = list(seeds)
+    out = {}
+    for label, values, make in (
+        ("noise (x Table 1)", noise_scales, lambda v: scaled_scanner(v)),
+        ("outliers (%)", outliers_percent, lambda v: scaled_scanner(1.0, v / 100)),
+    ):
+        curves = {"values": list(values), "lsa": [], "weighted": [], "model": []}
+        for v in values:
+            rs = normal_trials(part, [20.0], seeds, scanner=make(v))
+            for m in ("lsa", "weighted", "model"):
+                curves[m].append(rms(r["angle_deg"] for r in rs if r["method"] == m))
+        out[label] = curves
+    return out
+
+
+def normal_to_camera(standoff_mm: float, deltas_deg: Sequence[float]):
+    """(header, rows): what a normal error does to the camera at the stand-off: sideways
+    shift d sin, stand-off change d (1 - cos), and the imaged area's loss (1 - cos)."""
+    header = [
+        "normal error (deg)",
+        "camera sideways (mm)",
+        "stand-off change (mm)",
+        "area loss (%)",
+    ]
+    rows = []
+    for x in deltas_deg:
+        a = np.radians(x)
+        rows.append([x, standoff_mm * a, standoff_mm * (1 - np.cos(a)), 100 * (1 - np.cos(a))])
+    return header, rows
+
+
+def normal_records(lsa20: float, model_err: float, lsa_angles, model_angles) -> list[dict]:
+    """Notebook 03's rows of SUMMARY.md."""
+    return [
+        summary_row(
+            "plate normal angle error, RMS",
+            "measured",
+            "deg",
+            None,
+            lsa20,
+            model_err,
+            "reproduced = LSA plane fit, 20 mm; improved = model normal carried by the "
+            "registration",
+        ),
+        summary_row(
+            "plate normal direction theta / phi",
+            "constructed",
+            "deg",
+            f"{paper.PLATE_THETA_DEG} / {paper.PLATE_PHI_DEG}",
+            "{:.2f} / {:.2f}".format(*lsa_angles),
+            "{:.2f} / {:.2f}".format(*model_angles),
+            "one scan; the plate was built to the paper's angles: the fit finds them back, it "
+            "does not reproduce them",
+        ),
+    ]
+
+
 # --------------------------------------------------------------------------- the time window
 
 

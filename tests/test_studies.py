@@ -1,6 +1,7 @@
 """The notebooks' studies give what their parts give when run by hand."""
 
 import numpy as np
+import pytest
 
 from iiir import studies
 from iiir.cell import Cell
@@ -100,7 +101,7 @@ def test_follow_window_solves_every_pose_of_the_plan():
 
 
 #: Notebooks thinned to prose and calls (issue: at most 60 code lines each).
-THIN = ("04_time_window", "05_inspection", "07_error_budget")
+THIN = ("02_registration", "03_normal", "04_time_window", "05_inspection", "07_error_budget")
 
 
 def test_thin_notebooks_stay_thin():
@@ -118,3 +119,45 @@ def test_thin_notebooks_stay_thin():
             if t and not t.startswith("#")
         ]
         assert len(lines) <= 60, (name, len(lines))
+
+
+def test_normal_tables_from_known_rows():
+    rows = [
+        {"method": "model", "radius_mm": np.nan, "angle_deg": 0.3},
+        {"method": "model", "radius_mm": np.nan, "angle_deg": 0.4},
+        {"method": "lsa", "radius_mm": 20.0, "angle_deg": 3.0},
+        {"method": "lsa", "radius_mm": 20.0, "angle_deg": 4.0},
+        {"method": "weighted", "radius_mm": 20.0, "angle_deg": np.nan},  # a failed fit
+        {"method": "weighted", "radius_mm": 20.0, "angle_deg": 2.0},
+    ]
+    table, model = studies.normal_by_radius(rows, [20.0])
+    assert model == pytest.approx(np.sqrt((0.09 + 0.16) / 2))
+    assert table == [[20.0, pytest.approx(np.sqrt(12.5)), pytest.approx(2.0)]]
+    header, cam = studies.normal_to_camera(250.0, [1.0])
+    assert len(header) == 4
+    np.testing.assert_allclose(
+        cam[0],
+        [
+            1.0,
+            250 * np.radians(1),
+            250 * (1 - np.cos(np.radians(1))),
+            100 * (1 - np.cos(np.radians(1))),
+        ],
+    )
+    rec = studies.normal_records(0.6, 0.2, (-44.5, 28.3), (-45.1, 28.4))
+    assert [r["kind"] for r in rec] == ["measured", "constructed"]
+    assert rec[1]["reproduced"] == "-44.50 / 28.30"
+
+
+def test_normal_robustness_runs_each_setting():
+    curves = studies.normal_robustness(load_part("plate"), [1.0], [0.5], [400])
+    assert list(curves) == ["noise (x Table 1)", "outliers (%)"]
+    for c in curves.values():
+        assert len(c["values"]) == len(c["lsa"]) == len(c["model"]) == 1
+        assert 0 < c["model"][0] < 2.0 and 0 < c["lsa"][0] < 10.0
+    from iiir import figures
+
+    fig = figures.normal_robustness(curves)
+    assert len(fig.axes) == 2 and len(fig.axes[0].lines) == 3
+    fig = figures.normal_vs_radius([[10.0, 1.0, 0.8], [20.0, 0.6, 0.5]], 0.2, 2)
+    np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), [1.0, 0.6])
