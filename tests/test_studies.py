@@ -101,7 +101,14 @@ def test_follow_window_solves_every_pose_of_the_plan():
 
 
 #: Notebooks thinned to prose and calls (issue: at most 60 code lines each).
-THIN = ("02_registration", "03_normal", "04_time_window", "05_inspection", "07_error_budget")
+THIN = (
+    "02_registration",
+    "03_normal",
+    "04_time_window",
+    "05_inspection",
+    "06_robot_sensitivity",
+    "07_error_budget",
+)
 
 
 def test_thin_notebooks_stay_thin():
@@ -161,3 +168,33 @@ def test_normal_robustness_runs_each_setting():
     assert len(fig.axes) == 2 and len(fig.axes[0].lines) == 3
     fig = figures.normal_vs_radius([[10.0, 1.0, 0.8], [20.0, 0.6, 0.5]], 0.2, 2)
     np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), [1.0, 0.6])
+
+
+def test_robot_studies_against_what_they_must_give():
+    plate = load_part("plate")
+    robot = Robot("abb_irb2400")
+    cam0 = studies.plate_camera_start(plate)
+    # the camera sits at the stand-off along the target's normal and looks back at it
+    from iiir import scene
+
+    m2r = scene.belt2robot(0.0) @ plate.model2belt(0.0, 0.0, 0.0)
+    target = m2r[:3, :3] @ plate.target_in_model + m2r[:3, 3]
+    normal = m2r[:3, :3] @ plate.normal_in_model
+    np.testing.assert_allclose(cam0[:3, 3], target + plate.standoff_mm * normal, atol=1e-9)
+    t, path, ik, vel = studies.follow_interval(robot, cam0, -100.0, 100.0, 33.8, rate_hz=10.0)
+    assert path[0, 0, 3] == pytest.approx(-100.0) and ik.success.all()
+    np.testing.assert_allclose(np.diff(path[:, 0, 3]), 3.38, atol=1e-9)
+    t, path, ik, vel = studies.follow_interval(robot, cam0, -50.0, 50.0, 33.8, rate_hz=60.0)
+    st = studies.encoder_lag_study(robot, ik.joints, path, 60.0, [2**12, 2**20], [0.0, 0.032])
+    # finer encoders, smaller errors; the sampled first-order lag trails a ramp by
+    # V dt / (1 - exp(-dt / tau)) once settled (about V (tau + dt / 2))
+    assert st["encoder_position_rms_mm"][1] < st["encoder_position_rms_mm"][0]
+    assert st["lag_position_mean_mm"][0] == pytest.approx(0.0, abs=1e-6)
+    lag = 33.8 * (1 / 60) / (1 - np.exp(-1 / 60 / 0.032))
+    assert st["lag_position_mean_mm"][1] == pytest.approx(lag, rel=0.02)
+    xs = np.arange(-300.0, 300.0, 50.0)
+    curves, rows = studies.placement_study(robot, cam0, [-50.0, 0.0], xs, 33.8)
+    assert list(curves) == [-50.0, 0.0] and all(len(c) == len(xs) for c in curves.values())
+    assert [r[0] for r in rows] == [-50.0, 0.0] and len(rows[0]) == len(studies.PLACEMENT_HEADER)
+    rec = studies.robot_records(-1570.0, 1340.0, ik, np.array([0.2, 0.4]))
+    assert rec[0]["reproduced"] == 2910.0 and rec[2]["reproduced"] == 0.4
