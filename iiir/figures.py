@@ -595,7 +595,14 @@ def encoder_and_lag(study: dict[str, Any], speed: float) -> plt.Figure:
     ms = np.asarray(study["taus_s"]) * 1e3
     axes[1].plot(ms, study["lag_position_mean_mm"], "o-", label="position error, mean (mm)")
     axes[1].plot(ms, study["lag_speed_mean_mm_s"], "s-", label="relative speed, mean (mm/s)")
-    axes[1].plot(ms, speed * ms / 1e3, "k--", label="V tau")
+    # the sampled first-order lag trails a ramp by V dt / (1 - exp(-dt / tau))
+    dt, tau = 1 / study["rate_hz"], np.maximum(ms / 1e3, 1e-12)
+    axes[1].plot(
+        ms,
+        np.where(ms > 0, speed * dt / (1 - np.exp(-dt / tau)), 0.0),
+        "k--",
+        label="V dt / (1 - exp(-dt/tau))",
+    )
     axes[1].set_xlabel("servo time constant (ms)")
     axes[1].set_title("Servo lag: an offset, not a relative speed")
     axes[1].legend()

@@ -415,6 +415,7 @@ def encoder_lag_study(robot, joints, path, rate_hz: float, counts, taus_s) -> di
         for tau in taus_s
     ]
     return {
+        "rate_hz": float(rate_hz),
         "counts": list(counts),
         "taus_s": list(taus_s),
         "encoder_position_rms_mm": [rms(e["position_error_norm_mm"]) for e in enc],
