@@ -198,3 +198,49 @@ def test_robot_studies_against_what_they_must_give():
     assert [r[0] for r in rows] == [-50.0, 0.0] and len(rows[0]) == len(studies.PLACEMENT_HEADER)
     rec = studies.robot_records(-1570.0, 1340.0, ik, np.array([0.2, 0.4]))
     assert rec[0]["reproduced"] == 2910.0 and rec[2]["reproduced"] == 0.4
+
+
+def test_calibration_tables_and_records():
+    from iiir import calibration as cal
+    from iiir import figures, paper
+
+    twin = cal.CalibrationTwin()
+    p, q, _ = twin.simulate(60, seed=1)
+    fits = {m: cal.calibrate(p, q, m, n_boot=5, seed=0) for m in ("lsa", "weighted")}
+    rows = studies.table1_rows(fits["lsa"].residuals_mm)
+    assert [r[0] for r in rows] == ["X", "Y", "Z", "Euclidean"]
+    assert rows[0][1] == paper.TABLE1["x"]["mean"]
+    assert rows[2][4] == fits["lsa"].residuals_mm["z"]["std"]
+    methods = studies.calibration_methods(fits, twin)
+    assert [m[0] for m in methods] == ["lsa", "weighted"]
+    assert methods[0][5] == pytest.approx(twin.error_of(fits["lsa"].scanner2robot)["rms"])
+    by_x = {
+        10: {
+            "lsa": np.array([3.0, 4.0]),
+            "rigid": np.array([1.0]),
+            "weighted": np.array([2.0]),
+            "crb": np.array([0.5]),
+        }
+    }
+    curves = studies.calibration_error_curves(by_x)
+    assert curves["lsa"] == [pytest.approx(np.sqrt(12.5))] and curves["crb"] == [0.5]
+    rec = studies.calibration_records(fits["lsa"], fits["weighted"], twin, by_x[10], 2)
+    kinds = [r["kind"] for r in rec]
+    assert kinds[:8] == ["measured", "fitted"] * 3 + ["fitted", "fitted"] and len(rec) == 10
+    res = cal.residuals(p, q, fits["lsa"].scanner2robot)
+    figs = figures.residual_histograms(res, paper.TABLE1)
+    assert list(figs) == [
+        "01_fig3_error_x",
+        "01_fig4_error_y",
+        "01_fig5_error_z",
+        "01_fig6_error_euclidean",
+    ]
+    lines = studies.table1_spread_lines(cal.residual_statistics_spread(twin, 60, 5, "lsa"))
+    assert len(lines) == 5 and lines[0].startswith("x")
+
+
+def test_calibration_anisotropy_sets_the_depth_noise():
+    by_k = studies.calibration_anisotropy([1.0, 4.0], trials=3, n=40)
+    curves = studies.calibration_error_curves(by_k)
+    # more depth noise, larger errors for every fit and for the bound
+    assert all(c[1] > c[0] for c in curves.values())
