@@ -222,6 +222,18 @@ class StatusDB:
         }
 
 
+def query(path: str | Path, sql: str, last: int | None = None) -> tuple[list[str], list[list]]:
+    """(column names, rows) of a read-only SQL query on a status database; ``last`` keeps
+    only the last rows."""
+    con = sqlite3.connect(f"file:{Path(path)}?mode=ro", uri=True)
+    try:
+        cur = con.execute(sql)
+        rows = [list(r) for r in cur.fetchall()]
+        return [d[0] for d in cur.description], rows[-last:] if last else rows
+    finally:
+        con.close()
+
+
 def read_status(path: str | Path, events: int = 200) -> dict[str, Any]:
     p = Path(path)
     if not p.is_file():

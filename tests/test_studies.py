@@ -108,6 +108,7 @@ THIN = (
     "05_inspection",
     "06_robot_sensitivity",
     "07_error_budget",
+    "10_supervisor",
 )
 
 
@@ -244,3 +245,39 @@ def test_calibration_anisotropy_sets_the_depth_noise():
     curves = studies.calibration_error_curves(by_k)
     # more depth noise, larger errors for every fit and for the bound
     assert all(c[1] > c[0] for c in curves.values())
+
+
+def test_plant_run_helpers(tmp_path):
+    import sqlite3
+
+    from iiir import plantctl
+    from iiir.statusdb import query
+
+    events = [
+        {"station": "insp1", "kind": "station lost", "time": 9.0},  # before the kill
+        {"station": "insp1", "kind": "part step done", "time": 9.5},
+        {"station": "insp2", "kind": "part step done", "time": 10.2},
+        {"station": "insp1", "kind": "station lost", "time": 10.4},
+        {"station": "insp1", "kind": "station lost", "time": 11.0},
+    ]
+    assert plantctl.detection_delay(events, "insp1", 10.0) == pytest.approx(0.4)
+    with pytest.raises(ValueError, match="no loss of 'insp2'"):
+        plantctl.detection_delay(events, "insp2", 10.0)
+    assert plantctl.steps_per_station(events, ["insp1", "insp2", "pick1"]) == {
+        "insp1": 1,
+        "insp2": 1,
+        "pick1": 0,
+    }
+    parts = {"done": 8, "total": 8, "lost": 0, "done_twice": 0}
+    rec = plantctl.supervisor_records(0.4, parts)
+    assert [r["reproduced"] for r in rec] == [0.4, 8] and "done twice 0" in rec[1]["note"]
+    db = tmp_path / "s.sqlite"
+    con = sqlite3.connect(db)
+    con.execute("CREATE TABLE t (a INTEGER, b TEXT)")
+    con.executemany("INSERT INTO t VALUES (?, ?)", [(1, "x"), (2, "y"), (3, "z")])
+    con.commit()
+    con.close()
+    assert query(db, "SELECT a, b FROM t") == (["a", "b"], [[1, "x"], [2, "y"], [3, "z"]])
+    assert query(db, "SELECT a FROM t", last=2) == (["a"], [[2], [3]])
+    with pytest.raises(sqlite3.OperationalError):  # read-only
+        query(db, "INSERT INTO t VALUES (4, 'w')")
