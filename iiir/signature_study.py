@@ -213,3 +213,98 @@ def recognition_times(model: S.SignatureModel, images, hu: S.MatchShapesRecogniz
             times.append(time.perf_counter() - t)
         out[method] = 1e3 * float(np.median(times))
     return out
+
+
+# --------------------------------------------------------------------------- notebook 09's tables
+
+
+def roc_lines(roc: dict) -> list[str]:
+    """One line per verification threshold of :func:`paper_roc`."""
+    return [
+        f"verification {v:g} %: tolerance {r['tolerance']:.2f}, known right "
+        f"{r['leave_one_out_top1']:.3f}, unknown void {r['leave_one_object_out_void']:.3f}"
+        for v, r in roc.items()
+    ]
+
+
+def mean_held_out(splits: list[dict]) -> dict[str, tuple[float, float]]:
+    """Per method, the (top-1, void) of :func:`held_out_splits` averaged over the splits."""
+    return {m: tuple(sum(s[m][k] for s in splits) / len(splits) for k in (0, 1)) for m in splits[0]}
+
+
+METHODS_HEADER = [
+    "method",
+    "nearest (no reject)",
+    "LOO top-1",
+    "LOO void",
+    "held-out top-1",
+    "held-out void",
+]
+
+
+def methods_table(loo: dict, held: dict) -> list[list]:
+    """Rows under ``METHODS_HEADER``: leave-one-out and held-out rates per method."""
+    return [
+        [
+            m,
+            loo[m].get("nearest_neighbour_top1"),
+            loo[m]["leave_one_out_top1"],
+            loo[m]["leave_one_object_out_void"],
+            *held.get(m, (None, None)),
+        ]
+        for m in loo
+    ]
+
+
+def matchshapes_baseline(blobs) -> S.MatchShapesRecognizer:
+    """OpenCV's matchShapes over every blob, calibrated like the others."""
+    hu = S.MatchShapesRecognizer(
+        [c for c, b in blobs.items() for _ in b], [x for b in blobs.values() for x in b]
+    )
+    hu.calibrate()
+    return hu
+
+
+def signature_records(loo, held, twin, times, classes: int) -> list[dict]:
+    """Notebook 09's rows of SUMMARY.md (percent; recognitions per second)."""
+    from .studies import summary_row
+
+    def row(q, key, note):
+        return summary_row(
+            q, "measured", "%", None, 100 * key("paper"), 100 * key("improved"), note
+        )
+
+    hu = "matchShapes: {:.1f} %"
+    return [
+        row(
+            "leave-one-out top-1, MPEG-7",
+            lambda m: loo[m]["leave_one_out_top1"],
+            hu.format(100 * loo["matchShapes"]["leave_one_out_top1"]),
+        ),
+        row(
+            "leave-one-object-out void, MPEG-7",
+            lambda m: loo[m]["leave_one_object_out_void"],
+            hu.format(100 * loo["matchShapes"]["leave_one_object_out_void"]),
+        ),
+        row(
+            "held-out top-1 (instances 8-10)",
+            lambda m: held[m][0],
+            hu.format(100 * held["matchShapes"][0]),
+        ),
+        row(
+            "held-out void (unseen classes)",
+            lambda m: held[m][1],
+            hu.format(100 * held["matchShapes"][1]),
+        ),
+        row("one part shown again: top-1", lambda m: twin[m][0], "showings constructed"),
+        row("one part shown again: void", lambda m: twin[m][1], "showings constructed"),
+        summary_row(
+            "recognitions per second, one thread",
+            "measured",
+            "1/s",
+            None,
+            1000 / times["paper"],
+            1000 / times["improved"],
+            f"matchShapes: {1000 / times['matchShapes']:.0f}/s; {classes} classes",
+        ),
+    ]

@@ -108,6 +108,7 @@ THIN = (
     "05_inspection",
     "06_robot_sensitivity",
     "07_error_budget",
+    "09_signatures",
     "10_supervisor",
 )
 
@@ -281,3 +282,37 @@ def test_plant_run_helpers(tmp_path):
     assert query(db, "SELECT a FROM t", last=2) == (["a"], [[2], [3]])
     with pytest.raises(sqlite3.OperationalError):  # read-only
         query(db, "INSERT INTO t VALUES (4, 'w')")
+
+
+def test_signature_tables_from_known_rates():
+    from iiir import signature_study as st
+
+    roc = {95.0: {"tolerance": 0.5, "leave_one_out_top1": 0.26, "leave_one_object_out_void": 0.9}}
+    assert st.roc_lines(roc) == [
+        "verification 95 %: tolerance 0.50, known right 0.260, unknown void 0.900"
+    ]
+    splits = [
+        {"paper": (0.2, 0.8), "improved": (0.9, 0.9)},
+        {"paper": (0.4, 1.0), "improved": (0.8, 0.7)},
+    ]
+    held = st.mean_held_out(splits)
+    assert held["paper"] == pytest.approx((0.3, 0.9)) and held["improved"] == pytest.approx(
+        (0.85, 0.8)
+    )
+    loo = {
+        m: {"leave_one_out_top1": a, "leave_one_object_out_void": b, "nearest_neighbour_top1": c}
+        for m, a, b, c in [
+            ("paper", 0.26, 0.9, None),
+            ("improved", 0.95, 0.91, 0.98),
+            ("matchShapes", 0.13, 0.9, 0.5),
+        ]
+    }
+    rows = st.methods_table(loo, held)
+    assert rows[1] == ["improved", 0.98, 0.95, 0.91, 0.85, 0.8]
+    assert rows[2][-2:] == [None, None]  # matchShapes had no held-out split here
+    held["matchShapes"] = (0.02, 0.93)
+    twin = {"paper": (0.97, 0.8), "improved": (1.0, 1.0)}
+    times = {"paper": 2.0, "improved": 1.0, "matchShapes": 10.0}
+    rec = st.signature_records(loo, held, twin, times, 60)
+    assert rec[0]["reproduced"] == pytest.approx(26.0) and rec[0]["improved"] == pytest.approx(95.0)
+    assert rec[-1]["reproduced"] == 500.0 and "100/s" in rec[-1]["note"]
