@@ -308,7 +308,7 @@ def test_signature_tables_from_known_rates():
         ]
     }
     rows = st.methods_table(loo, held)
-    assert rows[1] == ["improved", 0.98, 0.95, 0.91, 0.85, 0.8]
+    assert rows[1] == ["improved", 0.98, 0.95, 0.91, pytest.approx(0.85), pytest.approx(0.8)]
     assert rows[2][-2:] == [None, None]  # matchShapes had no held-out split here
     held["matchShapes"] = (0.02, 0.93)
     twin = {"paper": (0.97, 0.8), "improved": (1.0, 1.0)}
