@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from . import dotgrid, kwon, planar
 from .datasets import DOTGRID_DIR
+from .parallel import map_tasks
 from .pickcell import PART_HEIGHTS_MM, PickErrors, PickTwin
 
 SUBSET = (0, 3, 6, 9)
@@ -175,12 +176,11 @@ def summarize(rows: list[dict], speed_mm_s: float, method: str, seed: int) -> di
 
 
 def pick_runs(speeds=(20.0, 30.0), trials: int = 35, seed: int = 0, errors=None):
-    """{(method, speed): (rows, summary)} for both pipelines at each belt speed."""
-    return {
-        (m, float(v)): run_pick(v, trials, m, seed, errors)
-        for m in ("paper", "improved")
-        for v in speeds
-    }
+    """{(method, speed): (rows, summary)} for both pipelines at each belt speed; each run (its
+    trials, the cell taught once) is one Dask task (iiir.parallel)."""
+    keys = [(m, float(v)) for m in ("paper", "improved") for v in speeds]
+    tasks = [(v, trials, m, seed, errors) for m, v in keys]
+    return dict(zip(keys, map_tasks(run_pick, tasks, desc="pick runs"), strict=True))
 
 
 SOURCES = tuple(f.name for f in dataclasses.fields(PickErrors))
@@ -188,15 +188,147 @@ SOURCES = tuple(f.name for f in dataclasses.fields(PickErrors))
 
 def error_sources(speed: float, trials: int, method: str = "paper", seed: int = 0):
     """The pipeline's mean XY and Z error with every source, with each source alone (the
-    others off), and with none: which source explains the errors."""
-
-    def mean(errors):
-        _, s = run_pick(speed, trials, method, seed, errors)
-        return s["xy_error_mm"]["mean"], s["z_error_mm"]["mean"]
-
+    others off), and with none: which source explains the errors. One Dask task a case."""
     full = PickErrors()
-    out = {"all": mean(full), "none": mean(PickErrors.none())}
+    cases = {"all": full, "none": PickErrors.none()}
     for name in SOURCES:
-        alone = dataclasses.replace(PickErrors.none(), **{name: getattr(full, name)})
-        out[name] = mean(alone)
-    return out
+        cases[name] = dataclasses.replace(PickErrors.none(), **{name: getattr(full, name)})
+    tasks = [(speed, trials, method, seed, e) for e in cases.values()]
+    runs = map_tasks(run_pick, tasks, desc="error sources")
+    return {
+        name: (s["xy_error_mm"]["mean"], s["z_error_mm"]["mean"])
+        for name, (_, s) in zip(cases, runs, strict=True)
+    }
+
+
+# --------------------------------------------------------------------------- notebook 08's tables
+
+
+def planar_rows(names, table) -> tuple[list[str], list[list], dict[str, float]]:
+    """(header, rows, means): per photo and method the held-out mean / worst error, a last
+    row with the means and the worst over photos; ``means`` per method (mm)."""
+    header = ["photo"] + [f"{m} mean / worst (mm)" for m in PLANAR_METHODS]
+    rows = [
+        [n] + [f"{r[m][0]:.3f} / {r[m][1]:.3f}" for m in PLANAR_METHODS]
+        for n, r in zip(names, table, strict=True)
+    ]
+    means = {m: float(np.mean([r[m][0] for r in table])) for m in PLANAR_METHODS}
+    worst = {m: max(r[m][1] for r in table) for m in PLANAR_METHODS}
+    rows.append(["mean"] + [f"{means[m]:.3f} / {worst[m]:.3f}" for m in PLANAR_METHODS])
+    return header, rows, means
+
+
+PICK_HEADER = [
+    "method",
+    "belt (mm/s)",
+    "picked",
+    "XY mean",
+    "XY std",
+    "XY worst",
+    "Z mean",
+    "Z worst",
+]
+
+
+def pick_table(runs) -> list[list]:
+    """Rows under ``PICK_HEADER``, one per pipeline and belt speed of :func:`pick_runs`."""
+    return [
+        [
+            m,
+            v,
+            f"{s['picked']}/{s['trials']}",
+            s["xy_error_mm"]["mean"],
+            s["xy_error_mm"]["std"],
+            s["xy_error_mm"]["worst"],
+            s["z_error_mm"]["mean"],
+            s["z_error_mm"]["worst"],
+        ]
+        for (m, v), (_, s) in runs.items()
+    ]
+
+
+def pick_cell_scene(speed: float = 30.0, heights=(8, 30, 55)):
+    """The twin's pick cell as an interactive view: belt, cameras, the SCARA's reach and
+    parts of three heights (the twin's own geometry: a picture, not a method's input)."""
+    from . import pickcell, views
+
+    top_z = pickcell.BELT_Z + pickcell.TOP_HEIGHT_MM
+    shown = [PickTwin(speed, k, height=h)._truth.corners(2.0 + k) for k, h in enumerate(heights)]
+    cameras = {
+        "top camera": [pickcell.X_CAMERAS, pickcell.BELT_Y, top_z],
+        "side camera": [pickcell.X_CAMERAS, pickcell.BELT_Y - 320, pickcell.BELT_Z + 80],
+    }
+    return views.pick_cell_view(
+        pickcell.BELT_Y,
+        pickcell.BELT_Z,
+        cameras,
+        250.0,
+        shown,
+        title="The twin of the pick cell (R): belt, cameras, reach, parts of three heights",
+    )
+
+
+def pick_records(means, means20, best, runs) -> list[dict]:
+    """Notebook 08's rows of SUMMARY.md."""
+    from .studies import summary_row
+
+    p30, i30 = runs[("paper", 30.0)][1], runs[("improved", 30.0)][1]
+    p20, i20 = runs[("paper", 20.0)][1], runs[("improved", 20.0)][1]
+    twin_note = "twin's geometry and latencies chosen for the seed's cell"
+    return [
+        summary_row(
+            "dot grid, held-out mean error (25.4 mm spacing)",
+            "measured",
+            "mm",
+            None,
+            means["grid"],
+            means["camera"],
+            f"homography {means['homography']:.3f}, affine {means['affine']:.3f}; at 20 mm: "
+            f"camera {means20['camera']:.3f}, homography {means20['homography']:.3f}",
+        ),
+        summary_row(
+            "dot spacing the photos support",
+            "measured",
+            "mm",
+            None,
+            best,
+            None,
+            "print label 20, YAML 25.4",
+        ),
+        summary_row(
+            "XY pick error at 20 mm/s, mean",
+            "constructed",
+            "mm",
+            "0-4 (Fig. 5)",
+            p20["xy_error_mm"]["mean"],
+            i20["xy_error_mm"]["mean"],
+            twin_note,
+        ),
+        summary_row(
+            "XY pick error at 30 mm/s, mean",
+            "constructed",
+            "mm",
+            "0-4 (Fig. 5)",
+            p30["xy_error_mm"]["mean"],
+            i30["xy_error_mm"]["mean"],
+            twin_note,
+        ),
+        summary_row(
+            "Z pick error at 30 mm/s, mean",
+            "constructed",
+            "mm",
+            "0-16 (Fig. 6)",
+            p30["z_error_mm"]["mean"],
+            i30["z_error_mm"]["mean"],
+            "side camera's placement chosen",
+        ),
+        summary_row(
+            "parts picked at 30 mm/s",
+            "measured",
+            "of trials",
+            None,
+            p30["picked"],
+            i30["picked"],
+            f"{p30['trials']} trials; a pick holds within 5.5 mm and a seal in Z",
+        ),
+    ]

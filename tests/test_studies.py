@@ -100,17 +100,8 @@ def test_follow_window_solves_every_pose_of_the_plan():
     np.testing.assert_allclose(np.diff(path[:, 0, 3]), 3.38, atol=1e-9)
 
 
-#: Notebooks thinned to prose and calls (issue: at most 60 code lines each).
-THIN = (
-    "02_registration",
-    "03_normal",
-    "04_time_window",
-    "05_inspection",
-    "06_robot_sensitivity",
-    "07_error_budget",
-    "09_signatures",
-    "10_supervisor",
-)
+#: The numbered notebooks read as prose and calls: at most 60 code lines each.
+THIN = tuple(f"{k:02d}" for k in range(1, 11))  # every numbered notebook
 
 
 def test_thin_notebooks_stay_thin():
@@ -118,8 +109,11 @@ def test_thin_notebooks_stay_thin():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1] / "notebooks"
-    for name in THIN:
-        nb = json.loads((root / f"{name}.ipynb").read_text())
+    found = sorted(root.glob("[0-9][0-9]_*.ipynb"))
+    assert [p.name[:2] for p in found] == list(THIN)
+    for path in found:
+        name = path.stem
+        nb = json.loads(path.read_text())
         lines = [
             t
             for c in nb["cells"]
@@ -316,3 +310,30 @@ def test_signature_tables_from_known_rates():
     rec = st.signature_records(loo, held, twin, times, 60)
     assert rec[0]["reproduced"] == pytest.approx(26.0) and rec[0]["improved"] == pytest.approx(95.0)
     assert rec[-1]["reproduced"] == 500.0 and "100/s" in rec[-1]["note"]
+
+
+def test_pick_tables_and_records():
+    from iiir import kwon_study as ks
+
+    table = [
+        {m: (0.1 * (k + 1), 0.5 * (k + 1)) for k, m in enumerate(ks.PLANAR_METHODS)},
+        {m: (0.3 * (k + 1), 0.2 * (k + 1)) for k, m in enumerate(ks.PLANAR_METHODS)},
+    ]
+    header, rows, means = ks.planar_rows(["a", "b"], table)
+    assert len(header) == 1 + len(ks.PLANAR_METHODS) and [r[0] for r in rows] == ["a", "b", "mean"]
+    first = ks.PLANAR_METHODS[0]
+    assert means[first] == pytest.approx(0.2) and rows[2][1] == "0.200 / 0.500"
+    runs = ks.pick_runs((20.0, 30.0), 2)
+    assert list(runs) == [("paper", 20.0), ("paper", 30.0), ("improved", 20.0), ("improved", 30.0)]
+    again = ks.run_pick(30.0, 2, "improved", 0)
+    assert again[1] == runs[("improved", 30.0)][1]
+    rows = ks.pick_table(runs)
+    assert rows[3][:3] == ["improved", 30.0, f"{again[1]['picked']}/2"]
+    rec = ks.pick_records(
+        means | {"grid": 6.2, "camera": 0.19, "homography": 0.36, "affine": 2.7},
+        {"camera": 0.15, "homography": 0.29},
+        24.8,
+        runs,
+    )
+    assert [r["kind"] for r in rec] == ["measured", "measured"] + ["constructed"] * 3 + ["measured"]
+    assert rec[5]["improved"] == again[1]["picked"]
