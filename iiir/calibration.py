@@ -38,6 +38,7 @@ from .frames import (
     skew,
 )
 from .io import read_json, read_numeric_csv, write_json, write_numeric_csv
+from .scene import TABLE1_NOISE_MM
 
 PAIR_COLUMNS = ("robot_x", "robot_y", "robot_z", "scanner_x", "scanner_y", "scanner_z")
 METHODS = ("lsa", "rigid", "weighted")
@@ -607,11 +608,6 @@ def write_pairs(path: str | Path, p_in_robot: np.ndarray, q_in_scanner: np.ndarr
 # --------------------------------------------------------------------------- the twin
 
 
-#: Per-axis scanner noise in S (mm) chosen so that the LSA residuals land on
-#: Table 1: sigma = Table-1 std * sqrt(N / (N - 4)) (an affine row fit leaves
-#: N - 4 degrees of freedom), i.e. 0.9844, 0.8312, 1.9227 -> 1.005, 0.848,
-#: 1.962, less the robot's own share (0.03 mm), rounded.
-TABLE1_NOISE_MM = np.array([1.00, 0.85, 1.96])
 #: End-effector positioning noise of the robot (mm per axis): the IRB 2400's
 #: ISO 9283 pose repeatability is 0.06 mm, taken as two standard deviations.
 ROBOT_NOISE_MM = 0.03

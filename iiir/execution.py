@@ -31,6 +31,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from . import paper
 from .calibration import CalibrationTwin
 from .camera import CameraModel, Lighting, PlateFace, model2camera, render
 from .cell import Cell
@@ -41,8 +42,8 @@ from .parts import Part
 from .robot import Robot
 from .scanner import ScannerModel, scan_part
 
-#: The controller's and the camera's rate (Hz): the paper's 60 fps.
-RATE_HZ = 60.0
+#: The controller's and the camera's rate (Hz): the paper's 60 fps (one source: iiir.paper).
+RATE_HZ = paper.CAMERA_FPS
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,6 @@ import numpy as np
 import open3d as o3d
 
 from . import scene
-from .calibration import TABLE1_NOISE_MM
 from .frames import (
     apply_transform,
     check_points,
@@ -31,6 +30,7 @@ from .frames import (
 )
 from .io import atomic_path, read_json, write_json
 from .parts import Part, raycasting_scene
+from .scene import TABLE1_NOISE_MM
 
 SCAN_EXTENSIONS = (".ply", ".pcd", ".xyz", ".xyzn", ".pts")
 

@@ -16,10 +16,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from . import paper
 from .frames import make_transform
 
-#: Conveyor speed V (mm/s) and direction in R, Section 2 of the paper.
-BELT_SPEED_MM_S = 33.8
+#: Conveyor speed V (mm/s) and direction in R, Section 2 of the paper (one source: iiir.paper).
+BELT_SPEED_MM_S = paper.BELT_SPEED_MM_S
 BELT_DIRECTION = np.array([1.0, 0.0, 0.0])
 #: Height of the belt's top surface and its centre line in R (mm).
 BELT_HEIGHT_MM = 0.0
@@ -51,3 +52,10 @@ def belt2robot(
     """The belt frame B at time t (s) in R: axes parallel to R, carried along ``direction``."""
     d = np.asarray(direction, dtype=float)
     return make_transform(np.eye(3), BELT_ORIGIN_IN_ROBOT + speed_mm_s * t * d / np.linalg.norm(d))
+
+
+#: Per-axis scanner noise in S (mm) chosen so that the LSA residuals land on
+#: Table 1: sigma = Table-1 std * sqrt(N / (N - 4)) (an affine row fit leaves
+#: N - 4 degrees of freedom), i.e. 0.9844, 0.8312, 1.9227 -> 1.005, 0.848,
+#: 1.962, less the robot's own share (0.03 mm), rounded.
+TABLE1_NOISE_MM = np.array([1.00, 0.85, 1.96])

@@ -445,7 +445,7 @@ def window_medians(rows: np.ndarray) -> list[list[float]]:
     ]
 
 
-def follow_window(robot, plan, speed: float, rate_hz: float = 60.0):
+def follow_window(robot, plan, speed: float, rate_hz: float = paper.CAMERA_FPS):
     """The camera following the plan's target through the robot's window at ``rate_hz``:
     (times, camera poses in R, the trajectory IK, joint speeds)."""
     from .timing import carried_poses
@@ -528,7 +528,12 @@ def plate_camera_start(part: Part, speed: float = 0.0) -> np.ndarray:
 
 
 def follow_interval(
-    robot, cam0: np.ndarray, x_min: float, x_max: float, speed: float, rate_hz: float = 60.0
+    robot,
+    cam0: np.ndarray,
+    x_min: float,
+    x_max: float,
+    speed: float,
+    rate_hz: float = paper.CAMERA_FPS,
 ):
     """The camera carried from camera x = ``x_min`` to ``x_max`` at ``speed``, solved by
     trajectory IK: (times, camera poses, IK, joint speeds)."""
