@@ -178,18 +178,26 @@ def inspection_runs(
     errors: ErrorModel | None = None,
     lighting: Lighting | None = None,
     max_images: int | None = None,
+    keep_images: bool = False,
 ) -> dict[str, list[InspectionRun]]:
-    """Whole simulated inspections, one per seed and method, on the same runs."""
+    """Whole simulated inspections, one per seed and method, on the same runs. The images
+    themselves come back only with ``keep_images`` (the studies need the measurements, and
+    the images would be carried back from every worker)."""
     seeds = list(seeds)
-    tasks = [(part, s, m, errors, lighting, max_images) for m in methods for s in seeds]
+    tasks = [
+        (part, s, m, errors, lighting, max_images, keep_images) for m in methods for s in seeds
+    ]
     runs = map_tasks(_inspection_task, tasks, desc="inspections")  # one Dask task each
     return {m: runs[k * len(seeds) : (k + 1) * len(seeds)] for k, m in enumerate(methods)}
 
 
-def _inspection_task(part, seed, method, errors, lighting, max_images) -> InspectionRun:
-    return run_inspection(
+def _inspection_task(
+    part, seed, method, errors, lighting, max_images, keep_images=False
+) -> InspectionRun:
+    run = run_inspection(
         part, seed=seed, method=method, errors=errors, lighting=lighting, max_images=max_images
     )
+    return run if keep_images else replace(run, images=[])
 
 
 TABLE2_ROWS = {
