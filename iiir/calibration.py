@@ -1,4 +1,4 @@
-"""Scanner-to-robot calibration (Section 2 of the paper, Eqs. 1-5) and better fits beside it.
+"""Scanner-to-robot calibration (Section 2 of the paper, Eqs. (1)-(5)) and better fits beside it.
 
 The robot moves its end effector to N positions ``p_in_robot`` (R_P_i); the
 scanner measures the same positions ``q_in_scanner`` (S_Q_i). Three fits of
@@ -74,7 +74,7 @@ def check_not_coplanar(q_in_scanner: np.ndarray) -> None:
     """Raise ``ValueError`` if the points are coplanar: Eq. (5)'s Omega^T Omega is singular."""
     if _spread(q_in_scanner)[2] < DEGENERACY_TOL:
         raise ValueError(
-            "calibration points are coplanar: the affine LSA fit (Eqs. 1-5) is undetermined"
+            "calibration points are coplanar: the affine LSA fit (Eqs. (1)-(5)) is undetermined"
         )
 
 

@@ -548,7 +548,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "calibrate",
-        help="fit scanner2robot from calibration pairs (Section 2, Eqs. 1-5)",
+        help="fit scanner2robot from calibration pairs (Section 2, Eqs. (1)-(5))",
         description="Fit the scanner-to-robot transform from a CSV of calibration pairs with "
         "header robot_x,robot_y,robot_z,scanner_x,scanner_y,scanner_z (mm) and print it as "
         "JSON with Table 1's residual statistics, a bootstrap covariance and a cross-validation.",
@@ -619,7 +619,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "register",
-        help="find the part's pose in a scan (Section 3, Eq. 7)",
+        help="find the part's pose in a scan (Section 3, Eq. (7))",
         description="Register MODEL (a part name, a mesh or a point cloud, in the scan's units) "
         "to SCAN (PLY, PCD or XYZ, in its scanner's frame) and print JSON with status, "
         "model2scanner, fitness, inlier_rmse_mm, symmetries, candidates and warnings. Without a "
@@ -694,10 +694,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "plan",
-        help="plan the inspection of a scanned part (Section 3: Eqs. 6-11)",
+        help="plan the inspection of a scanned part (Section 3: Eqs. (6)-(11))",
         description="Register the part in the scan, find its target and normal, place the "
-        "camera at P'_c = P'_t + d n'_t (Eq. 8) in the robot frame through the calibration, and "
-        "compute the paper's time window (Eqs. 9-11) for the box --x-range and, beside it, the "
+        "camera at P'_c = P'_t + d n'_t (Eq. (8)) in the robot frame through the calibration, and "
+        "compute the paper's time window (Eqs. (9)-(11)) for the box --x-range and, beside it, the "
         "window the robot allows. Prints JSON with status, target_in_robot, normal_in_robot, "
         "camera_in_robot, t1, t2, speed_mm_s, direction, poses and robot_window. Exit status 0: "
         "ok; 1: no inspection possible (status says why); 2: bad input.",

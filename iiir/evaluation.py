@@ -484,7 +484,7 @@ def registration_records(summary: list[dict], rows: list[dict]) -> list[dict[str
             "paper": None,
             "reproduced": plate("reference"),
             "improved": plate("prior"),
-            "note": "Eq. 7 target against the twin's truth; improved = belt prior",
+            "note": "Eq. (7) target against the twin's truth; improved = belt prior",
         }
     )
     rec.append(

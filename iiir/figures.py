@@ -18,7 +18,7 @@ from .plots import plot_mesh, set_equal_3d
 
 
 def parts_gallery(parts: dict[str, Any]) -> plt.Figure:
-    """Fig. 7a: each part's mesh, its target P_t and the direction to the camera (Eq. 6)."""
+    """Fig. 7a: each part's mesh, its target P_t and the direction to the camera (Eq. (6))."""
     n = len(parts)
     cols = 3
     fig = plt.figure(figsize=(4 * cols, 3.5 * ((n + cols - 1) // cols)))
@@ -56,7 +56,7 @@ def registration_scene(
         s=25,
         depthshade=False,
         zorder=10,
-        label="P'_t = T_ICP P_t (Eq. 7)",
+        label="P'_t = T_ICP P_t (Eq. (7))",
     )
     ax.plot(
         *np.stack([target, target + 0.3 * (camera - target)]).T,
@@ -458,12 +458,12 @@ def plant_timeline(
 
 
 def window_timeline(camera_x0: float, speed: float, working_range_x, box, robot) -> plt.Figure:
-    """Notebook 04: P'_c,x(t) (Eq. 9) against the box working range, the box window
-    (Eqs. 10-11) and the robot's own window."""
+    """Notebook 04: P'_c,x(t) (Eq. (9)) against the box working range, the box window
+    (Eqs. (10)-(11)) and the robot's own window."""
     t = np.linspace(0.0, 80.0, 400)
     x = camera_x0 + speed * t  # Eq. (9)
     fig, ax = plt.subplots()
-    ax.plot(t, x, "k-", label="P'_c,x(t) (Eq. 9)")
+    ax.plot(t, x, "k-", label="P'_c,x(t) (Eq. (9))")
     ax.axhspan(*working_range_x, color="tab:blue", alpha=0.15, label="box working range")
     ax.axvspan(box.t1, box.t2, color="tab:blue", alpha=0.15)
     ax.axvspan(robot.t1, robot.t2, color="tab:orange", alpha=0.2, label="robot window")

@@ -14,7 +14,7 @@ A part is a folder under ``datasets/parts/`` holding a closed triangle mesh
     }
 
 ``target`` is the paper's P_t, n_t and d (Fig. 7a); the camera sits at
-P_c = P_t + d n_t (Eq. 6). ``image_x_axis`` (model frame) fixes the camera's
+P_c = P_t + d n_t (Eq. (6)). ``image_x_axis`` (model frame) fixes the camera's
 roll: its image X follows that direction; without it, the belt's.
 ``placement.rest`` says how the part lies on the belt: ``model`` on the face
 that is the plane z = 0 of its model frame, ``auto`` on any face of its
@@ -88,7 +88,7 @@ class Part:
         return m
 
     def camera_in_model(self) -> np.ndarray:
-        """The camera position P_c = P_t + d n_t (Eq. 6), in M (mm)."""
+        """The camera position P_c = P_t + d n_t (Eq. (6)), in M (mm)."""
         return camera_position(self.target_in_model, self.normal_in_model, self.standoff_mm)
 
     @functools.cached_property
@@ -153,7 +153,7 @@ class Part:
 
 
 def camera_position(target: np.ndarray, normal: np.ndarray, standoff_mm: float) -> np.ndarray:
-    """P_c = P_t + d n_t: the camera at distance d along the surface normal (Eqs. 6 and 8)."""
+    """P_c = P_t + d n_t: the camera at distance d along the surface normal (Eqs. (6) and 8)."""
     return np.asarray(target, dtype=float) + float(standoff_mm) * np.asarray(normal, dtype=float)
 
 

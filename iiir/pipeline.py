@@ -1,8 +1,8 @@
 """The planning stage: scan -> registration -> target -> camera pose -> time windows -> poses.
 
 :func:`plan_inspection` chains the stages of Section 3 for one scanned part:
-the registration (Eq. 7), the normal near the carried target, the camera
-position P'_c = P'_t + d n'_t (Eq. 8) in the robot frame through the
+the registration (Eq. (7)), the normal near the carried target, the camera
+position P'_c = P'_t + d n'_t (Eq. (8)) in the robot frame through the
 calibration, the paper's time window of Eqs. (9)-(11) for a box working
 range, and beside it the window the robot itself allows (reachable, on one
 branch, within joint speed limits) and whether the robot can get there in
@@ -46,7 +46,7 @@ class PlanSettings:
 
     ``speed_mm_s`` and ``direction`` replace the cell's belt motion when given
     (a cell without a belt needs them); ``x_range_mm`` is the paper's box
-    working range of the camera's X (Eqs. 10-11), the cell's when None, and
+    working range of the camera's X (Eqs. (10)-(11)), the cell's when None, and
     without either only the robot's own window is computed.
     """
 

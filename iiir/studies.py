@@ -274,7 +274,7 @@ def goals(runs: dict[str, list[InspectionRun]]) -> list[list]:
 
 
 def face_on_view(part: Part):
-    """The plate resting on the twin's belt and the camera at d along its normal (Eq. 6)."""
+    """The plate resting on the twin's belt and the camera at d along its normal (Eq. (6))."""
     from . import scene
     from .targeting import camera_pose
 
@@ -422,7 +422,7 @@ def window_trials(
     working_range_x_mm: tuple[float, float],
 ) -> tuple[np.ndarray, int]:
     """Notebook 04's study: random placements of the part, each scanned and planned with the
-    cell's calibration, then the box window (Eqs. 9-11 with the working range) and the
+    cell's calibration, then the box window (Eqs. (9)-(11) with the working range) and the
     robot's own window at each belt speed. Returns rows (``WINDOW_COLUMNS``; speed by speed,
     placements in seed order) and the number of placements that could be planned. One Dask
     task per placement."""

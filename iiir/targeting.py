@@ -1,7 +1,7 @@
-"""Target, surface normal and camera pose (Section 3, Eqs. 6-8).
+"""Target, surface normal and camera pose (Section 3, Eqs. (6)-(8)).
 
 The camera looks at the target point P_t along -n_t from the stand-off d:
-P_c = P_t + d n_t (Eq. 6 on the model, Eq. 8 on the scan). Its full pose
+P_c = P_t + d n_t (Eq. (6) on the model, Eq. (8) on the scan). Its full pose
 follows OpenCV's camera convention (X right, Y down, Z the optical axis):
 Z = -n_t, and the image X axis is a reference direction (by default the
 belt's, +X of R) projected onto the image plane, so that the part moves
@@ -25,7 +25,7 @@ def camera_pose(
     standoff_mm: float,
     roll_reference: np.ndarray = (1.0, 0.0, 0.0),
 ) -> np.ndarray:
-    """``camera2<frame>``: the camera at P_t + d n_t looking along -n_t (Eqs. 6 and 8).
+    """``camera2<frame>``: the camera at P_t + d n_t looking along -n_t (Eqs. (6) and 8).
 
     Parameters
     ----------
@@ -143,7 +143,7 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
 class Target:
     """The inspection target found in the scan and carried into the robot frame."""
 
-    target_in_scanner: np.ndarray  # P'_t (Eq. 7)
+    target_in_scanner: np.ndarray  # P'_t (Eq. (7))
     normal_in_scanner: np.ndarray  # n'_t (LSA fit, or the carried model normal)
     carried_normal_in_scanner: np.ndarray  # R_ICP n_t
     target_in_robot: np.ndarray
@@ -155,7 +155,7 @@ class Target:
 
     @property
     def camera_in_robot(self) -> np.ndarray:
-        """P'_c = P'_t + d n'_t (Eq. 8), in R (mm)."""
+        """P'_c = P'_t + d n'_t (Eq. (8)), in R (mm)."""
         return camera_position(self.target_in_robot, self.normal_in_robot, self.standoff_mm)
 
     def camera2robot(self, roll_reference=(1.0, 0.0, 0.0)) -> np.ndarray:
@@ -183,7 +183,7 @@ def locate_target(
     noise_mm: np.ndarray | None = None,
     viewpoint: np.ndarray | None = (0.0, 0.0, 0.0),
 ) -> Target:
-    """P'_t = T_ICP P_t (Eq. 7), the normal n'_t near it, both in S and in R.
+    """P'_t = T_ICP P_t (Eq. (7)), the normal n'_t near it, both in S and in R.
 
     ``normal``: ``lsa`` (the paper's least-squares plane of the scan around
     P'_t), ``weighted`` (the same weighted by the scanner's anisotropic noise

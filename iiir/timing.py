@@ -1,8 +1,8 @@
-"""The inspection time window (Section 3, Eqs. 9-11) and the poses along it.
+"""The inspection time window (Section 3, Eqs. (9)-(11)) and the poses along it.
 
 The belt carries the part, and with it the camera's desired position, at
 speed V along a unit direction d: P'_c(t) = P'_c(0) + V t d. The paper's belt
-runs along +X of R, so only the X component moves (Eq. 9).
+runs along +X of R, so only the X component moves (Eq. (9)).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from .frames import check_transform
 def carried_poses(
     camera2robot_t0: np.ndarray, times_s: np.ndarray, speed_mm_s: float, direction=(1.0, 0.0, 0.0)
 ) -> np.ndarray:
-    """Camera poses (N, 4, 4) carried by the belt: the t = 0 pose moved by V t d (Eq. 9)."""
+    """Camera poses (N, 4, 4) carried by the belt: the t = 0 pose moved by V t d (Eq. (9))."""
     T0 = check_transform(camera2robot_t0, "camera2robot", rigid=True)
     d = np.asarray(direction, dtype=float)
     d = d / np.linalg.norm(d)
@@ -72,12 +72,12 @@ def box_window(
     x_range_mm: tuple[float, float],
     direction=(1.0, 0.0, 0.0),
 ) -> Window:
-    """When the camera position is inside the working range [P_x,min, P_x,max] (Eqs. 9-11).
+    """When the camera position is inside the working range [P_x,min, P_x,max] (Eqs. (9)-(11)).
 
     With the belt along +X at speed V the camera's X moves as
-    P'_c,x(t) = P'_t,x + d n'_t,x + V t (Eq. 9), so
-    t1 = (P_x,min - P'_c,x(0)) / V (Eq. 10) and t2 = (P_x,max - P'_c,x(0)) / V
-    (Eq. 11). For any belt direction d the X coordinate moves at V d_x (the
+    P'_c,x(t) = P'_t,x + d n'_t,x + V t (Eq. (9)), so
+    t1 = (P_x,min - P'_c,x(0)) / V (Eq. (10)) and t2 = (P_x,max - P'_c,x(0)) / V
+    (Eq. (11)). For any belt direction d the X coordinate moves at V d_x (the
     bounds swap when d_x < 0). The window starts no earlier than the scan
     (t1 >= 0): a part whose camera position is already inside the range at
     t = 0 is inspected from then on. Empty, with the reason, when the camera

@@ -108,7 +108,7 @@ def registration_view(
         [
             _points(pts, "scan", "#1f77b4", 1.2, max(1, len(pts) // 6000)),
             _mesh(V, np.asarray(model_triangles), "registered model", "#999999"),
-            _points(np.asarray(target)[None], "target P't (Eq. 7)", "#d62728", 5),
+            _points(np.asarray(target)[None], "target P't (Eq. (7))", "#d62728", 5),
             _line(target, np.asarray(target) + 40 * np.asarray(normal), "normal", "#d62728"),
             _points(np.asarray(camera)[None], "camera", "#2ca02c", 6),
             _line(target, camera, "line of sight", "#2ca02c", 2),

@@ -26,7 +26,7 @@ def plate():
 
 @pytest.fixture(scope="module")
 def face_on(plate):
-    """The plate resting on the belt, and the camera at d along its normal (Eq. 6)."""
+    """The plate resting on the belt, and the camera at d along its normal (Eq. (6))."""
     m2r = scene.belt2robot(0.0) @ plate.model2belt(0.0, 0.0, 0.0)
     target = m2r[:3, :3] @ plate.target_in_model + m2r[:3, 3]
     normal = m2r[:3, :3] @ plate.normal_in_model

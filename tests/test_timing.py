@@ -7,7 +7,7 @@ from iiir.timing import box_window, carried_poses, window_times
 
 
 def test_eqs_9_to_11_hand_computed():
-    # P'_t,x = -850, n'_t,x = 0.62, d = 250: P'_c,x(0) = -850 + 155 = -695 (Eq. 9 at t = 0)
+    # P'_t,x = -850, n'_t,x = 0.62, d = 250: P'_c,x(0) = -850 + 155 = -695 (Eq. (9) at t = 0)
     camera_x0 = -850.0 + 250.0 * 0.62
     w = box_window([camera_x0, 0.0, 0.0], 33.8, (-300.0, 300.0))
     assert w.ok

@@ -1,4 +1,4 @@
-"""CAD-to-scan registration (Section 3, Eq. 7): the part's pose in the scan, honestly graded.
+"""CAD-to-scan registration (Section 3, Eq. (7)): the part's pose in the scan, honestly graded.
 
 One file a concern:
 

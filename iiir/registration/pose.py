@@ -10,7 +10,7 @@ from .symmetry import Symmetries
 
 
 def carry_target(model2scanner: np.ndarray, target_in_model: np.ndarray) -> np.ndarray:
-    """The target carried into the scan: P'_t = T_ICP P_t (Eq. 7), in S (mm)."""
+    """The target carried into the scan: P'_t = T_ICP P_t (Eq. (7)), in S (mm)."""
     T = np.asarray(model2scanner, dtype=float)
     return T[:3, :3] @ np.asarray(target_in_model, dtype=float) + T[:3, 3]
 
