@@ -3,7 +3,9 @@
 The trajectory: 600 camera poses (10 s at 60 Hz) following the paper's plate
 target on the belt at 33.8 mm/s, the camera 250 mm along the plate's normal
 (theta = -45 deg, phi = 28.7 deg), on the ABB IRB 2400. iiir solves it with
-``Robot.ik_trajectory`` (batched, warm-started, one branch). The baseline of the last line
+``Robot.ik_trajectory``: for this spherical wrist the closed form of every pose at once, on
+the branch of the start, unwrapped along the path, polished by Newton where needed, with the
+batched numerical solver (warm-started, one branch) as its fallback. The baseline of the last line
 is ``pytorch_kinematics.PseudoInverseIK`` *seeded*: both solvers get the same one start
 configuration (the first pose's solution), nothing else, the same tolerances (0.001 mm and
 1e-5 rad) and the same torch thread count (one, the faster setting for both on small

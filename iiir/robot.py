@@ -363,6 +363,10 @@ class Robot:
             q_prev = self.ik(targets[:1]).joints[0]
         else:
             q_prev = np.asarray(q_start, dtype=float).reshape(self.dof)
+        if self.name == "abb_irb2400":  # a spherical wrist: the closed form, tracked
+            fast = self._trajectory_closed_form(targets, q_prev, max_joint_step)
+            if fast is not None:
+                return fast
         q, conv = self._coarse_to_fine(targets, q_prev)
         conv = conv & self.within_limits(q)
         solved = np.zeros(n, bool)
@@ -402,6 +406,33 @@ class Robot:
             final.orientation_error_rad,
             final.within_limits,
         )
+
+    def _trajectory_closed_form(
+        self, targets: np.ndarray, q_prev: np.ndarray, max_joint_step: float
+    ) -> IKResult | None:
+        """The whole trajectory from the closed form (all poses at once), on the branch
+        nearest ``q_prev`` at the first pose, unwrapped along the path, and a batched Newton
+        polish where a pose falls short of the tolerances. None (the numerical path takes
+        over) unless every pose is solved within the tolerances and the limits and no step
+        exceeds ``max_joint_step``."""
+        sols = self.ik_closed_form(targets)  # (N, 8, 6), NaN where a branch has none
+        first = self._wrap(sols[0], q_prev[None])
+        with np.errstate(invalid="ignore"):
+            dist = np.max(np.abs(first - q_prev), axis=1)
+        if not np.isfinite(dist).any():
+            return None
+        q = sols[:, int(np.nanargmin(dist))].copy()
+        if not np.isfinite(q).all():
+            return None
+        q[0] = self._wrap(q[:1], q_prev[None])[0]
+        q = np.unwrap(q, axis=0)  # continuous through the +-pi seams
+        steps = np.abs(np.diff(np.vstack([q_prev, q]), axis=0)).max(axis=1)
+        if np.any(steps > max_joint_step):
+            return None
+        res = self._result(q, targets)
+        if not bool(res.success.all()):  # a Newton polish where the closed form falls short
+            res = self._result(self._newton(q, targets, 3), targets)
+        return res if bool(res.success.all()) else None
 
     # ----------------------------------------------------------------- closed form
 

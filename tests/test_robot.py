@@ -141,6 +141,19 @@ def test_trajectory_stays_on_one_branch(irb):
     assert len(set(branch)) == 1
 
 
+def test_the_closed_form_path_equals_the_numerical_one(irb, monkeypatch):
+    """The spherical wrist's trajectory from the tracked closed form is the numerical
+    solver's, on the same branch, from the same start."""
+    poses = _following(300)
+    q0 = irb.ik(poses[:1] @ irb.flange2camera).joints[0]
+    fast = irb.ik_trajectory(poses, "camera", q_start=q0)
+    monkeypatch.setattr(irb, "_trajectory_closed_form", lambda *a: None)
+    slow = irb.ik_trajectory(poses, "camera", q_start=q0)
+    assert fast.success.all() and slow.success.all()
+    np.testing.assert_allclose(fast.joints, slow.joints, atol=1e-6)
+    assert fast.position_error_mm.max() < 1e-6  # the closed form is exact
+
+
 def test_unreachable_poses_are_flagged_not_solved(irb):
     poses = _following(60)
     poses[20:25, 0, 3] += 3000.0  # 3 m away: out of reach
