@@ -273,7 +273,6 @@ def pick_records(means, means20, best, runs) -> list[dict]:
     from .studies import summary_row
 
     p30, i30 = runs[("paper", 30.0)][1], runs[("improved", 30.0)][1]
-    p20, i20 = runs[("paper", 20.0)][1], runs[("improved", 20.0)][1]
     twin_note = "twin's geometry and latencies chosen for the seed's cell"
     return [
         summary_row(
@@ -295,23 +294,17 @@ def pick_records(means, means20, best, runs) -> list[dict]:
             None,
             "print label 20, YAML 25.4",
         ),
-        summary_row(
-            "XY pick error at 20 mm/s, mean",
-            "constructed",
-            "mm",
-            "0-4 (Fig. 5)",
-            p20["xy_error_mm"]["mean"],
-            i20["xy_error_mm"]["mean"],
-            twin_note,
-        ),
-        summary_row(
-            "XY pick error at 30 mm/s, mean",
-            "constructed",
-            "mm",
-            "0-4 (Fig. 5)",
-            p30["xy_error_mm"]["mean"],
-            i30["xy_error_mm"]["mean"],
-            twin_note,
+        *(
+            summary_row(
+                f"XY pick error at {v:.0f} mm/s, mean",
+                "constructed",
+                "mm",
+                "0-4 (Fig. 5)",
+                runs[("paper", v)][1]["xy_error_mm"]["mean"],
+                runs[("improved", v)][1]["xy_error_mm"]["mean"],
+                twin_note,
+            )
+            for v in (20.0, 30.0)
         ),
         summary_row(
             "Z pick error at 30 mm/s, mean",
