@@ -442,7 +442,8 @@ class Robot:
         if self.name != "abb_irb2400":
             raise ValueError(f"no closed-form IK for {self.name}: its wrist is not spherical")
         offs = []
-        for frame in self.chain._serial_frames:
+        chain = self.chain
+        for frame in (chain.find_frame(n) for n in chain.get_frame_names(exclude_fixed=False)):
             if frame.joint.joint_type != "fixed":
                 offs.append(frame.joint.offset.get_matrix()[0, :3, 3].numpy())
         o = np.array(offs)
@@ -671,26 +672,35 @@ class Robot:
         This is how errors in the robot's link lengths move the camera.
         """
         qt = self._tensor(q)
-        frames = [
-            i for i, f in enumerate(self.chain._serial_frames) if f.joint.joint_type != "fixed"
-        ]
-        base = self.chain._static_offsets
-        idx = self.chain.get_frame_indices(*[self.chain._serial_frames[i].name for i in frames])
-        delta = torch.zeros(len(idx), 3, dtype=torch.float64, requires_grad=True)
+        # the chain's frames from the base to the flange, through pytorch-kinematics' public
+        # API: each joint's origin (where the perturbation enters), its motion, the link
+        chain = self.chain
+        frames = [chain.find_frame(n) for n in chain.get_frame_names(exclude_fixed=False)]
+        moving = [f for f in frames if f.joint.joint_type != "fixed"]
+        delta = torch.zeros(len(moving), 3, dtype=torch.float64, requires_grad=True)
         tool = torch.as_tensor(
             self.camera2flange if frame == "camera" else np.eye(4), dtype=torch.float64
         )
         tool = tool.clone()
         tool[:3, 3] /= M_TO_MM
+        eye = torch.eye(4, dtype=torch.float64)
 
         def pose_vector(d):
-            offsets = base.clone()
-            offsets[idx, :3, 3] = offsets[idx, :3, 3] + d / M_TO_MM
-            self.chain._static_offsets = offsets
-            try:
-                T = self.chain.forward_kinematics_tensor(qt)[self.chain._serial_eef_frame_idx]
-            finally:
-                self.chain._static_offsets = base
+            T = eye.repeat(len(qt), 1, 1)
+            j = 0
+            for f in frames:
+                J = f.joint.offset.get_matrix()[0] if f.joint.offset is not None else eye
+                if f.joint.joint_type != "fixed":
+                    shift = torch.zeros(4, 4, dtype=torch.float64)
+                    shift[:3, 3] = d[j] / M_TO_MM
+                    M = eye.repeat(len(qt), 1, 1)
+                    M[:, :3, :3] = pk.axis_and_angle_to_matrix_33(f.joint.axis, qt[:, j])
+                    T = T @ (J + shift) @ M
+                    j += 1
+                else:
+                    T = T @ J
+                if f.link.offset is not None:
+                    T = T @ f.link.offset.get_matrix()[0]
             T = T @ tool
             R0 = T.detach()[:, :3, :3]
             # small rotation relative to the unperturbed pose: vee(R0^T R - R^T R0) / 2 in R
