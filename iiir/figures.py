@@ -508,7 +508,15 @@ def joint_motion(
         fig.suptitle(title)
     axes[0].plot(times_s, np.degrees(joints))
     axes[0].set_ylabel("joint (deg)")
-    axes[0].legend([f"J{k + 1}" for k in range(joints.shape[1])], ncol=6, fontsize=8)
+    # the legend above the joints' axes, clear of the curves
+    axes[0].legend(
+        [f"J{k + 1}" for k in range(joints.shape[1])],
+        ncol=6,
+        fontsize=8,
+        frameon=False,
+        loc="lower center",
+        bbox_to_anchor=(0.5, 1.0),
+    )
     axes[1].plot(times_s, np.abs(velocity) / velocity_limits)
     axes[1].axhline(1.0, color="k", ls=":", lw=0.8)
     axes[1].set_ylabel("|joint speed| / limit")
