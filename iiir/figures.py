@@ -92,8 +92,11 @@ def study_bars(summary: list[dict], sources: Sequence[str], methods: Sequence[st
         ax.set_ylim(0, 1.05)
         ax.set_title(f"{src} ({rows[ms[0]]['n']} scans)")
     axes[0, 0].set_ylabel("share of scans")
-    axes[0, 0].legend(fontsize=8, loc="upper left")
+    # one legend for all panels, below them, so it covers no bar
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False)
     fig.suptitle("Registration by data source: reference = Open3D's tutorial pipeline (no status)")
+    fig.subplots_adjust(top=0.82, bottom=0.25, wspace=0.25)
     return fig
 
 
