@@ -523,7 +523,7 @@ def joint_motion(
     axes[1].plot(times_s, np.abs(velocity) / velocity_limits)
     axes[1].axhline(1.0, color="k", ls=":", lw=0.8)
     axes[1].set_ylabel("|joint speed| / limit")
-    axes[1].set_xlabel("time from the scan (s)")
+    axes[1].set_xlabel("time (s)")
     return fig
 
 
