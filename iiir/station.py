@@ -18,6 +18,9 @@ import asyncio
 import json
 import logging
 import math
+import os
+import signal
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from datetime import UTC, datetime
@@ -111,7 +114,9 @@ class Station:
 
     def _pool(self) -> ProcessPoolExecutor:
         if getattr(self, "_executor", None) is None:
-            self._executor = ProcessPoolExecutor(max_workers=1)
+            self._executor = ProcessPoolExecutor(
+                max_workers=1, initializer=_die_with_parent, initargs=(os.getpid(),)
+            )
         return self._executor
 
     async def start(self) -> None:
@@ -319,6 +324,19 @@ def _twin_work(cell: str, part: int) -> dict:
 
     _, s = run_pick(30.0, 1, "improved", seed=part)
     return {"picked": s["picked"], "xy_error_mm": s["xy_error_mm"]["mean"]}
+
+
+def _die_with_parent(parent: int) -> None:
+    """In the station's worker process: end when the station ends, however it ends (a
+    SIGKILL or SIGTERM of the station runs none of its own clean-up). Linux asks the kernel
+    for a SIGKILL at the parent's death; elsewhere the worker ends with its pool."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the station died before the request took effect
+        os._exit(0)
 
 
 async def serve_stations(plant: Plant, names: list[str], seconds: float | None = None) -> None:

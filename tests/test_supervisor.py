@@ -298,3 +298,44 @@ def test_status_command(tmp_path, capsys):
     assert main(["status", "--db", str(junk)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "not found" in err[0] and "not a status database" in err[1]
+
+
+def test_a_stations_worker_dies_with_its_station():
+    """The twin work runs in a worker process; a SIGKILLed station leaves no worker behind."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    import psutil
+
+    script = (
+        "import os, sys, time\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from iiir.station import _die_with_parent\n"
+        "pool = ProcessPoolExecutor(1, initializer=_die_with_parent, initargs=(os.getpid(),))\n"
+        "print(pool.submit(os.getpid).result(), flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    station = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        worker = int(station.stdout.readline())
+        assert psutil.pid_exists(worker) and worker != station.pid
+        os.kill(station.pid, signal.SIGKILL)
+        station.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while psutil.pid_exists(worker) and time.monotonic() < deadline:
+            try:
+                if psutil.Process(worker).status() == psutil.STATUS_ZOMBIE:
+                    break
+            except psutil.NoSuchProcess:
+                break
+            time.sleep(0.05)
+        gone = not psutil.pid_exists(worker) or (
+            psutil.Process(worker).status() == psutil.STATUS_ZOMBIE
+        )
+        assert gone, "the worker outlived its station"
+    finally:
+        if station.poll() is None:
+            station.kill()
+            station.wait(timeout=10)
