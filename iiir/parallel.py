@@ -31,6 +31,7 @@ from tqdm.auto import tqdm
 SCHEDULER_ENV = "IIIR_SCHEDULER"
 
 _client = None
+_atexit_registered = False
 
 
 def scheduler() -> str:
@@ -46,7 +47,7 @@ def scheduler() -> str:
 
 def client():
     """The Dask client of this process's studies (started on first use, then reused)."""
-    global _client
+    global _client, _atexit_registered
     if _client is not None and _client.status == "running":
         return _client
     from dask.distributed import Client, LocalCluster
@@ -63,7 +64,9 @@ def client():
         _client = Client(cluster)
     else:
         _client = Client(where, timeout=30)
-    atexit.register(close)
+    if not _atexit_registered:
+        atexit.register(close)
+        _atexit_registered = True
     return _client
 
 
@@ -79,6 +82,9 @@ def close() -> None:
             cluster.close()
     finally:
         _client = None
+
+
+_atexit_registered = False
 
 
 def map_tasks(

@@ -388,7 +388,9 @@ def inspect_part(
 
     choice = MethodChoice.of(method)
     part = knowledge.part
-    robot = Robot(knowledge.cell.robot or "abb_irb2400")
+    if knowledge.cell.robot is None:  # no default arm: the twin's is not the user's
+        raise ValueError("no robot: the cell description names none")
+    robot = Robot(knowledge.cell.robot)
     extra = {"seed": knowledge.seed, "part": part.name}
     s2r = knowledge.oracle.get("scanner2robot")
     if s2r is None:

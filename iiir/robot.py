@@ -363,7 +363,7 @@ class Robot:
             q_prev = self.ik(targets[:1]).joints[0]
         else:
             q_prev = np.asarray(q_start, dtype=float).reshape(self.dof)
-        if self.name == "abb_irb2400":  # a spherical wrist: the closed form, tracked
+        if self.has_closed_form:  # a spherical wrist: the closed form, tracked
             fast = self._trajectory_closed_form(targets, q_prev, max_joint_step)
             if fast is not None:
                 return fast
@@ -436,10 +436,15 @@ class Robot:
 
     # ----------------------------------------------------------------- closed form
 
+    @property
+    def has_closed_form(self) -> bool:
+        """Whether :meth:`ik_closed_form` solves this arm (a spherical wrist: the IRB 2400)."""
+        return self.name == "abb_irb2400"
+
     @functools.cached_property
     def _wrist_geometry(self) -> dict[str, float]:
         """Dimensions (m) of a spherical-wrist arm read from the chain's joint origins."""
-        if self.name != "abb_irb2400":
+        if not self.has_closed_form:
             raise ValueError(f"no closed-form IK for {self.name}: its wrist is not spherical")
         offs = []
         chain = self.chain

@@ -6,6 +6,7 @@ same seeds give the same numbers however they are scheduled.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Sequence
 from dataclasses import replace
 from typing import Any
@@ -273,14 +274,19 @@ def goals(runs: dict[str, list[InspectionRun]]) -> list[list]:
 # --------------------------------------------------------------------------- the paper's bias
 
 
-def face_on_view(part: Part):
-    """The plate resting on the twin's belt and the camera at d along its normal (Eq. (6))."""
+def _resting_on_the_belt(part: Part) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The part at the twin belt's origin at t = 0: (model2robot, target, normal in R)."""
     from . import scene
-    from .targeting import camera_pose
 
     m2r = scene.belt2robot(0.0) @ part.model2belt(0.0, 0.0, 0.0)
-    target = m2r[:3, :3] @ part.target_in_model + m2r[:3, 3]
-    normal = m2r[:3, :3] @ part.normal_in_model
+    return m2r, m2r[:3, :3] @ part.target_in_model + m2r[:3, 3], m2r[:3, :3] @ part.normal_in_model
+
+
+def face_on_view(part: Part):
+    """The plate resting on the twin's belt and the camera at d along its normal (Eq. (6))."""
+    from .targeting import camera_pose
+
+    m2r, target, normal = _resting_on_the_belt(part)
     u = m2r[:3, :3] @ part.image_x_in_model
     return model2camera(camera_pose(target, normal, part.standoff_mm, u), m2r)
 
@@ -459,10 +465,14 @@ def follow_window(robot, plan, speed: float, rate_hz: float = paper.CAMERA_FPS):
     from .timing import carried_poses
 
     tt = np.arange(plan.robot.t1, plan.robot.t2, 1 / rate_hz)
-    path = carried_poses(plan.target.camera2robot(), tt, speed)
+    return _follow(robot, tt, carried_poses(plan.target.camera2robot(), tt, speed), rate_hz)
+
+
+def _follow(robot, times_s, path, rate_hz: float):
+    """(times, camera poses, trajectory IK, joint speeds) of a camera path."""
     ik = robot.ik_trajectory(path, "camera")
     vel, _ = robot.joint_rates(ik.joints, 1 / rate_hz)
-    return tt, path, ik, vel
+    return times_s, path, ik, vel
 
 
 def window_records(plan, rows: np.ndarray, speed: float) -> list[dict[str, Any]]:
@@ -500,13 +510,19 @@ def window_records(plan, rows: np.ndarray, speed: float) -> list[dict[str, Any]]
     ]
 
 
+@functools.cache
+def _robot(name: str):
+    from .robot import Robot
+
+    return Robot(name)
+
+
 def _window_task(part, cell, robot_name, settings, seed, speeds, working_range_x_mm):
     from .pipeline import plan_inspection
-    from .robot import Robot
     from .scanner import scan_part
     from .timing import box_window, robot_window
 
-    robot = Robot(robot_name)
+    robot = _robot(robot_name)  # built once per worker process
     scan = scan_part(part, seed=seed)
     plan = plan_inspection(part, scan.points_in_scanner, cell, robot, settings)
     if plan.target is None:
@@ -523,15 +539,12 @@ def _window_task(part, cell, robot_name, settings, seed, speeds, working_range_x
 # --------------------------------------------------------------------------- the 6R robot
 
 
-def plate_camera_start(part: Part, speed: float = 0.0) -> np.ndarray:
+def plate_camera_start(part: Part) -> np.ndarray:
     """The camera pose (in R) that looks at the part's target along its normal at the
     stand-off, the part at the belt's origin at t = 0 (the twin's scene)."""
-    from . import scene
     from .targeting import camera_pose
 
-    model2robot = scene.belt2robot(0.0) @ part.model2belt(0.0, 0.0, 0.0)
-    target = model2robot[:3, :3] @ part.target_in_model + model2robot[:3, 3]
-    normal = model2robot[:3, :3] @ part.normal_in_model
+    _, target, normal = _resting_on_the_belt(part)
     return camera_pose(target, normal, part.standoff_mm)
 
 
@@ -550,9 +563,7 @@ def follow_interval(
     t = np.arange(0.0, (x_max - x_min) / speed, 1 / rate_hz)
     path = carried_poses(cam0, t, speed)
     path[:, 0, 3] += x_min - cam0[0, 3]
-    ik = robot.ik_trajectory(path, "camera")
-    vel, _ = robot.joint_rates(ik.joints, 1 / rate_hz)
-    return t, path, ik, vel
+    return _follow(robot, t, path, rate_hz)
 
 
 def encoder_lag_study(robot, joints, path, rate_hz: float, counts, taus_s) -> dict[str, Any]:

@@ -51,12 +51,16 @@ def _layout(fig: go.Figure, title: str, min_aspect: float = 0.25) -> go.Figure:
     return fig
 
 
+def _xyz(p) -> dict[str, np.ndarray]:
+    """Plotly's x, y, z of (N, 3) points."""
+    p = np.asarray(p, float)
+    return {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2]}
+
+
 def _points(p: np.ndarray, name: str, color: str, size: float = 1.5, every: int = 1):
     p = np.asarray(p)[::every]
     return go.Scatter3d(
-        x=p[:, 0],
-        y=p[:, 1],
-        z=p[:, 2],
+        **_xyz(p),
         mode="markers",
         name=name,
         marker={"size": size, "color": color},
@@ -66,9 +70,7 @@ def _points(p: np.ndarray, name: str, color: str, size: float = 1.5, every: int 
 def _line(a, b, name: str, color: str, width: float = 5) -> go.Scatter3d:
     p = np.array([a, b], float)
     return go.Scatter3d(
-        x=p[:, 0],
-        y=p[:, 1],
-        z=p[:, 2],
+        **_xyz(p),
         mode="lines",
         name=name,
         line={"color": color, "width": width},
@@ -77,9 +79,7 @@ def _line(a, b, name: str, color: str, width: float = 5) -> go.Scatter3d:
 
 def _mesh(V: np.ndarray, F: np.ndarray, name: str, color: str, opacity: float = 0.45):
     return go.Mesh3d(
-        x=V[:, 0],
-        y=V[:, 1],
-        z=V[:, 2],
+        **_xyz(V),
         i=F[:, 0],
         j=F[:, 1],
         k=F[:, 2],
@@ -130,9 +130,7 @@ def camera_path_view(
     t = np.asarray(times_s)
     traces = [
         go.Scatter3d(
-            x=c[:, 0],
-            y=c[:, 1],
-            z=c[:, 2],
+            **_xyz(c),
             mode="lines+markers",
             name="camera (R)",
             marker={"size": 3, "color": t, "colorscale": "Viridis", "colorbar": {"title": "t (s)"}},
@@ -143,9 +141,7 @@ def camera_path_view(
         p = np.asarray(target_path)
         traces.append(
             go.Scatter3d(
-                x=p[:, 0],
-                y=p[:, 1],
-                z=p[:, 2],
+                **_xyz(p),
                 mode="lines",
                 name="target on the belt",
                 line={"color": "#d62728"},

@@ -167,15 +167,21 @@ def _done(db):
     return read_status(db, events=0)["parts"]["done"]
 
 
-def test_a_killed_station_is_detected_and_its_parts_taken_over(plant, tmp_path):
+def _batch_with(plant, tmp_path, inject):
+    """The batch under a supervisor; once a part is done, ``inject(plant, procs)``. Returns
+    the final status and what ``inject`` returned; the supervisor must end with 0."""
     cfg, procs, started = plant
     db = tmp_path / "status.sqlite"
     sup = _run_supervisor(cfg, db, tmp_path)
     started.append([sup])
     assert _wait(lambda: db.exists() and _done(db) >= 1, 30)
-    killed_at = plantctl.kill(procs["insp1"])
+    out = inject(load_plant(cfg), procs)
     assert sup.wait(timeout=60) == 0
-    s = read_status(db, events=100000)
+    return read_status(db, events=100000), out
+
+
+def test_a_killed_station_is_detected_and_its_parts_taken_over(plant, tmp_path):
+    s, killed_at = _batch_with(plant, tmp_path, lambda p, procs: plantctl.kill(procs["insp1"]))
     assert s["parts"]["done"] == 8 and s["parts"]["lost"] == 0 and s["parts"]["done_twice"] == 0
     lost = [e for e in s["events"] if e["station"] == "insp1" and e["kind"] == "station lost"]
     assert lost and lost[0]["time"] - killed_at < 1.0  # within 1 s at a 250 ms keepalive
@@ -183,15 +189,9 @@ def test_a_killed_station_is_detected_and_its_parts_taken_over(plant, tmp_path):
 
 
 def test_a_stalled_station_is_killed_and_taken_over(plant, tmp_path):
-    cfg, procs, started = plant
-    db = tmp_path / "status.sqlite"
-    p = load_plant(cfg)
-    sup = _run_supervisor(cfg, db, tmp_path)
-    started.append([sup])
-    assert _wait(lambda: db.exists() and _done(db) >= 1, 30)
-    asyncio.run(plantctl.call(p, "insp2", "Call", "stall", "6"))
-    assert sup.wait(timeout=60) == 0
-    s = read_status(db, events=100000)
+    s, _ = _batch_with(
+        plant, tmp_path, lambda p, _: asyncio.run(plantctl.call(p, "insp2", "Call", "stall", "6"))
+    )
     assert s["parts"]["done"] == 8 and s["parts"]["done_twice"] == 0
     stalled = [e for e in s["events"] if e["station"] == "insp2" and e["kind"] == "station stalled"]
     assert stalled
@@ -199,15 +199,9 @@ def test_a_stalled_station_is_killed_and_taken_over(plant, tmp_path):
 
 
 def test_malformed_values_are_recorded_and_the_station_detached(plant, tmp_path):
-    cfg, procs, started = plant
-    db = tmp_path / "status.sqlite"
-    p = load_plant(cfg)
-    sup = _run_supervisor(cfg, db, tmp_path)
-    started.append([sup])
-    assert _wait(lambda: db.exists() and _done(db) >= 1, 30)
-    asyncio.run(plantctl.call(p, "insp1", "Call", "garble", ""))
-    assert sup.wait(timeout=60) == 0
-    s = read_status(db, events=100000)
+    s, _ = _batch_with(
+        plant, tmp_path, lambda p, _: asyncio.run(plantctl.call(p, "insp1", "Call", "garble", ""))
+    )
     assert s["parts"]["done"] == 8 and s["parts"]["done_twice"] == 0
     assert any(e["kind"] == "malformed value" and e["station"] == "insp1" for e in s["events"])
     assert any(a["action"] == "Detach" and a["station"] == "insp1" for a in s["actions"])
