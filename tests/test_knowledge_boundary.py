@@ -82,6 +82,14 @@ def test_the_knowledge_holds_no_truth():
     assert k.intrinsics.focal_px != twin.camera.focal_px
 
 
+def test_a_cell_that_names_no_robot_is_refused_not_given_the_twins():
+    twin = InspectionTwin(load_part("plate"), seed=1)
+    k = twin.knowledge()
+    k = dataclasses.replace(k, cell=dataclasses.replace(k.cell, robot=None))
+    with pytest.raises(ValueError, match="no robot"):
+        inspect_part(k, twin.link(), "improved", max_images=2)
+
+
 @pytest.mark.parametrize("module", METHOD_MODULES)
 def test_method_modules_import_no_twin(module):
     tree = ast.parse((PACKAGE / module).read_text())
