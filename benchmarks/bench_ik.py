@@ -1,19 +1,25 @@
-"""Trajectory IK: iiir's solver against pytorch-kinematics' PseudoInverseIK, same run.
+"""Trajectory IK: iiir's solver against pytorch-kinematics' PseudoInverseIK, same run, both arms.
 
-The trajectory: 600 camera poses (10 s at 60 Hz) following the paper's plate
+The trajectories: 600 camera poses (10 s at 60 Hz) following the paper's plate
 target on the belt at 33.8 mm/s, the camera 250 mm along the plate's normal
-(theta = -45 deg, phi = 28.7 deg), on the ABB IRB 2400. iiir solves it with
-``Robot.ik_trajectory``: for this spherical wrist the closed form of every pose at once, on
-the branch of the start, unwrapped along the path, polished by Newton where needed, with the
-batched numerical solver (warm-started, one branch) as its fallback. The baseline of the last line
-is ``pytorch_kinematics.PseudoInverseIK`` *seeded*: both solvers get the same one start
+(theta = -45 deg, phi = 28.7 deg), on the ABB IRB 2400 (the part at y = 650 mm) and on the
+UR5 (a smaller arm: the part at y = 400 mm, 100 mm up). iiir solves each with
+``Robot.ik_trajectory``: the arm's closed form (``iiir.ik.closed_form``: the IRB 2400's
+spherical wrist, the UR5's parallel axes) of every pose at once, on the branch of the start,
+unwrapped along the path, polished by Newton where needed, with the batched numerical solver
+(warm-started, one branch) as its fallback. The baseline of the ``speedup`` lines is
+``pytorch_kinematics.PseudoInverseIK`` *seeded*: both solvers get the same one start
 configuration (the first pose's solution), nothing else, the same tolerances (0.001 mm and
 1e-5 rad) and the same torch thread count (one, the faster setting for both on small
 tensors). The same solver with 10 random retries per pose within the joint limits (early
-stop on the first converged retry) is printed as an extra line, ``speedup_random_retries``:
-it knows less than iiir (no start), so that ratio flatters iiir. Prints the median times,
-success rates and worst residuals, the time per pose, and the closed-form IK as a speed
-reference; the last line is ``speedup: X`` (seeded baseline median over iiir median).
+stop on the first converged retry) is printed as ``speedup_random_retries_<arm>``: it
+knows less than iiir (no start), so that ratio flatters iiir. The anchor for compiled
+solvers is roboticstoolbox-python's per-pose ``ik_LM`` (C++), each pose started from the
+previous pose's solution (warm along the path, the same start for the first), when it is
+installed (``pip install -e '.[bench]' -c constraints.txt``). Prints the median times,
+success rates and worst residuals and the time per pose; the last lines are
+``speedup_<arm>: X`` per arm and ``speedup: X``, the smaller of the two (seeded baseline
+median over iiir median).
 
 Usage: python benchmarks/bench_ik.py [--repeats N]
 """
@@ -21,6 +27,8 @@ Usage: python benchmarks/bench_ik.py [--repeats N]
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 
 import numpy as np
@@ -28,14 +36,19 @@ import pytorch_kinematics as pk
 import torch
 
 from iiir.frames import normal_from_angles
-from iiir.robot import Robot, pose_errors, torch_threads
+from iiir.ik import pose_errors, torch_threads
+from iiir.robot import ROBOTS_DIR, Robot
 from iiir.targeting import camera_pose
 
+#: Where each arm follows the plate: the target's start (mm, in R).
+STARTS = {"abb_irb2400": (-300.0, 650.0, 45.0), "ur5": (-170.0, 400.0, 100.0)}
 
-def trajectory(n: int = 600, rate_hz: float = 60.0, speed: float = 33.8) -> np.ndarray:
+
+def trajectory(name: str, n: int = 600, rate_hz: float = 60.0, speed: float = 33.8) -> np.ndarray:
     normal = normal_from_angles(-45.0, 28.7)
+    x0, y, z = STARTS[name]
     return np.array(
-        [camera_pose([-300.0 + speed * k / rate_hz, 650.0, 45.0], normal, 250.0) for k in range(n)]
+        [camera_pose([x0 + speed * k / rate_hz, y, z], normal, 250.0) for k in range(n)]
     )
 
 
@@ -80,16 +93,42 @@ def seeded_baseline(
     return sol.solutions[:, 0].numpy(), sol.converged_any.numpy()
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
-    robot = Robot("abb_irb2400")
-    poses = trajectory()
+def rtb_anchor(robot: Robot, flange_poses: np.ndarray, q_start: np.ndarray):
+    """roboticstoolbox-python's compiled ik_LM per pose, warm along the path: (joints, success,
+    seconds), or None when it is not installed."""
+    try:
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import roboticstoolbox as rtb
+
+            arm = rtb.Robot.URDF(str(ROBOTS_DIR / f"{robot.name}.urdf"))
+    except ImportError:
+        return None
+    ets = arm.ets()
+    target = flange_poses.copy()
+    target[:, :3, 3] /= 1000.0
+    q = np.empty((len(target), robot.dof))
+    ok = np.zeros(len(target), bool)
+    prev = np.asarray(q_start, float)
+    t0 = time.perf_counter()
+    for k, T in enumerate(target):
+        sol = ets.ik_LM(T, q0=prev, ilimit=30, slimit=20, tol=1e-14, joint_limits=True)
+        q[k], ok[k] = sol.q, bool(sol.success)
+        if ok[k]:
+            prev = q[k]
+    return q, ok, time.perf_counter() - t0
+
+
+def measure(name: str, repeats: int) -> dict:
+    robot = Robot(name)
+    poses = trajectory(name)
     flange = poses @ robot.flange2camera
     q_start = robot.ik(flange[:1]).joints[0]  # the one start both solvers get
-    t_iiir, t_base, t_seed, t_cf = [], [], [], []
-    for rep in range(args.repeats):
+    t_iiir, t_base, t_seed, t_rtb = [], [], [], []
+    rtb_out = None
+    for rep in range(repeats):
         t0 = time.perf_counter()
         res = robot.ik_trajectory(poses, "camera", q_start=q_start)
         t_iiir.append(time.perf_counter() - t0)
@@ -101,37 +140,43 @@ def main() -> None:
             t0 = time.perf_counter()
             q_base, ok_base = baseline(robot, flange, rep)
             t_base.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        robot.ik_closed_form(poses, "camera")
-        t_cf.append(time.perf_counter() - t0)
-    pos_b, rot_b = pose_errors(robot.fk(q_base), flange)
-    pos_s, rot_s = pose_errors(robot.fk(q_seed), flange)
+        rtb_out = rtb_anchor(robot, flange, q_start)
+        if rtb_out is not None:
+            t_rtb.append(rtb_out[2])
     n = len(poses)
-    med_i, med_b, med_c = np.median(t_iiir), np.median(t_base), np.median(t_cf)
-    med_s = np.median(t_seed)
+    med_i, med_b, med_s = np.median(t_iiir), np.median(t_base), np.median(t_seed)
     steps = np.abs(np.diff(res.joints, axis=0)).max()
-    print(f"trajectory: {n} camera poses, 10 s at 60 Hz, part at 33.8 mm/s, {robot.name}")
-    print(
-        f"iiir ik_trajectory:   median {med_i * 1e3:8.1f} ms ({med_i / n * 1e6:6.1f} us/pose), "
-        f"success {res.success.mean():.1%}, worst {res.position_error_mm.max():.2e} mm "
-        f"{res.orientation_error_rad.max():.2e} rad, largest joint step {steps:.4f} rad"
-    )
-    print(
-        f"PseudoInverseIK seeded: median {med_s * 1e3:6.1f} ms ({med_s / n * 1e6:6.1f} us/pose), "
-        f"success {ok_seed.mean():.1%}, worst {pos_s[ok_seed].max():.2e} mm "
-        f"{rot_s[ok_seed].max():.2e} rad (over converged poses)"
-    )
-    print(
-        f"PseudoInverseIK x10:  median {med_b * 1e3:8.1f} ms ({med_b / n * 1e6:6.1f} us/pose), "
-        f"success {ok_base.mean():.1%}, worst {pos_b[ok_base].max():.2e} mm "
-        f"{rot_b[ok_base].max():.2e} rad (over converged poses)"
-    )
-    print(
-        f"closed form (8 branches, numpy): median {med_c * 1e3:.1f} ms "
-        f"({med_c / n * 1e6:.1f} us/pose); compiled per-pose solvers take tens of us per pose"
-    )
-    print(f"speedup_random_retries: {med_b / med_i:.1f}")
-    print(f"speedup: {med_s / med_i:.1f}")
+
+    def line(label, med, ok, q):
+        pos, rot = pose_errors(robot.fk(q), flange)
+        return (
+            f"  {label:<24} median {med * 1e3:8.1f} ms ({med / n * 1e6:6.1f} us/pose), "
+            f"success {ok.mean():6.1%}, worst {pos[ok].max():.2e} mm {rot[ok].max():.2e} rad"
+        )
+
+    print(f"{name}: {n} camera poses, 10 s at 60 Hz, part at 33.8 mm/s")
+    print(line("iiir ik_trajectory:", med_i, res.success, res.joints), f"step {steps:.4f} rad")
+    print(line("PseudoInverseIK seeded:", med_s, ok_seed, q_seed))
+    print(line("PseudoInverseIK x10:", med_b, ok_base, q_base))
+    if rtb_out is not None:
+        print(line("rtb ik_LM (compiled):", np.median(t_rtb), rtb_out[1], rtb_out[0]))
+    else:
+        print("  rtb ik_LM (compiled):    not installed")
+    return {"seeded": med_s / med_i, "random": med_b / med_i}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    ratios = {name: measure(name, args.repeats) for name in STARTS}
+    for name, r in ratios.items():
+        print(f"speedup_random_retries_{name}: {r['random']:.1f}")
+    for name, r in ratios.items():
+        print(f"speedup_{name}: {r['seeded']:.1f}")
+    print(f"speedup: {min(r['seeded'] for r in ratios.values()):.1f}", flush=True)
+    if "roboticstoolbox" in sys.modules:
+        os._exit(0)  # its nanobind extension prints reference-leak reports at interpreter exit
 
 
 if __name__ == "__main__":

@@ -562,12 +562,12 @@ def normal_robustness(curves: dict[str, dict[str, list[float]]]) -> plt.Figure:
 # --------------------------------------------------------------------------- the 6R robot
 
 
-def reach_along_belt(x: np.ndarray, reach: dict[str, dict], speed: float) -> plt.Figure:
+def reach_along_belt(x: np.ndarray, reach: dict, speed: float) -> plt.Figure:
     """Notebook 06: per arm, the largest joint speed over its limit while following the
-    camera along the belt (``Robot.reachable_interval``'s output per arm)."""
+    camera along the belt (:func:`iiir.timing.reachable_interval`'s output per arm)."""
     fig, ax = plt.subplots()
     for name, out in reach.items():
-        ax.plot(x, np.where(out["reachable"], out["speed_ratio"], np.nan), label=name)
+        ax.plot(x, np.where(out.reachable, out.speed_ratio, np.nan), label=name)
     ax.axhline(1.0, color="k", ls="--", label="joint speed limit")
     ax.set_yscale("log")
     ax.set(

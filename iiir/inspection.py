@@ -410,6 +410,31 @@ def area_mm2(m: MarkMeasurement, scale_mm_per_px: float, method: str = "paper") 
     return float(area)
 
 
+@dataclass(frozen=True)
+class MarkMeter:
+    """How a method measures the mark in an inspection image: the paper's threshold count at
+    its fixed scale (``paper.IMAGE_SCALE_MM_PER_PX``), or the improved sub-pixel analysis at
+    the scale the intrinsics give at the stand-off."""
+
+    method: str  # "paper" | "improved"
+    scale: float  # mm per pixel
+    face_mm: tuple[float, float] | None  # the plate face's size, for the improved analysis
+
+    @classmethod
+    def of(cls, method: str, intrinsics, standoff_mm: float, part) -> MarkMeter:
+        if method == "paper":
+            scale = paper.IMAGE_SCALE_MM_PER_PX
+        else:
+            scale = intrinsics.scale_mm_per_px(standoff_mm)
+        face = tuple(part.mark["face_size_mm"]) if part.mark else None
+        return cls(method, scale, face)
+
+    def __call__(self, image: np.ndarray) -> tuple[np.ndarray, float]:
+        """The mark's centre (px) and area (mm^2, NaN when it is not found)."""
+        m = measure_mark(image, self.method, self.face_mm)
+        return m.center_px, (area_mm2(m, self.scale, self.method) if m.found else float("nan"))
+
+
 def statistics(values: np.ndarray, worst: str = "max") -> dict[str, float]:
     """Average, standard deviation (ddof = 1) and worst case, as in Table 2."""
     v = np.asarray(values, dtype=float)

@@ -11,14 +11,19 @@ time from its home pose.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Any
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
 
+import cv2
 import numpy as np
+from tqdm import tqdm
 
 from . import paper
 from .cell import Cell
-from .inspection import area_mm2, measure_mark, table2
+from .frames import check_transform
+from .inspection import MarkMeter, table2
+from .io import atomic_path, read_json, write_json, write_numeric_csv
 from .knowledge import CellLink, Knowledge
 from .parts import Part
 from .registration import Model, RegistrationResult, register
@@ -61,10 +66,30 @@ class PlanSettings:
 
 
 @dataclass(frozen=True)
+class Approach:
+    """Whether the robot gets from its home pose to the window's first pose in time."""
+
+    seconds: float  # the move from home to the joints at t1
+    feasible: bool  # it arrives by t1
+    earliest_start_s: float  # max(t1, seconds)
+    model: str = "slowest joint at its speed limit (no acceleration): a lower bound"
+
+
+PlanStatus = Literal[
+    "ok",
+    "registration_failed",
+    "registration_ambiguous",
+    "target_not_seen",
+    "unreachable",
+    "too_late",
+]
+
+
+@dataclass(frozen=True)
 class Plan:
     """Everything the robot needs to follow one part, and why it can or cannot."""
 
-    status: str
+    status: PlanStatus
     reason: str
     registration: RegistrationResult | None
     target: Target | None
@@ -74,7 +99,7 @@ class Plan:
     robot: Window | None
     times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
-    approach: dict[str, Any] = field(default_factory=dict)
+    approach: Approach | None = None
 
     @property
     def ok(self) -> bool:
@@ -121,10 +146,8 @@ class Plan:
             for t, P in zip(self.times_s, self.poses, strict=True)
         ]
         if self.robot is not None:
-            rw = self.robot.to_dict()
-            rw.pop("q_t1", None)
-            out["robot_window"] = rw
-        out["approach"] = self.approach
+            out["robot_window"] = self.robot.to_dict()
+        out["approach"] = asdict(self.approach) if self.approach is not None else {}
         if self.registration is not None:
             reg = self.registration
             out["registration"] = {
@@ -147,7 +170,7 @@ def plan_inspection(
     robot: Robot | None = None,
     settings: PlanSettings | None = None,
     model: Model | None = None,
-    registration: RegistrationResult | None = None,
+    model2scanner: np.ndarray | None = None,
 ) -> Plan:
     """Plan the inspection of one scanned part (Section 3).
 
@@ -160,7 +183,8 @@ def plan_inspection(
         direction), the scanner's noise and cameras, the robot's name
     robot : the arm (default: the cell's robot, with the default camera tool)
     settings : the normal, the registration method, the box range, the pose step
-    registration : a registration to use instead of registering the scan
+    model2scanner : a known pose of the part in S instead of registering the scan (a study
+        that isolates the later stages gives the truth here; the plan's registration is None)
 
     Returns a :class:`Plan` whose status is ``ok`` or says why not:
     ``registration_failed``, ``registration_ambiguous``, ``target_not_seen``,
@@ -190,30 +214,35 @@ def plan_inspection(
         if cell.robot is None:
             raise ValueError("no robot: the cell names none and none was given")
         robot = Robot(cell.robot)
-    model = model or Model.from_part(part)
-    reg = registration or register(
-        model,
-        scan_points,
-        settings.registration_method,
-        seed=settings.seed,
-        **cell.registration_inputs(),
-    )
-    base = {"speed_mm_s": float(speed), "direction": d, "registration": reg}
-    if reg.status != "ok":
-        return Plan(
-            f"registration_{reg.status}", reg.reason, target=None, box=None, robot=None, **base
-        )
-    views = reg.viewpoint.get("points") if reg.viewpoint else cell.viewpoints_in_scanner
-    viewpoint = None if views is None else np.asarray(views, float).reshape(-1, 3).mean(axis=0)
+    base = {"speed_mm_s": float(speed), "direction": d, "registration": None}
+    views = cell.viewpoints_in_scanner
     noise = None
     if cell.noise_mm is not None:
         noise = np.broadcast_to(np.asarray(cell.noise_mm, float), (3,)).copy()
-    elif settings.normal == "weighted":
-        noise = np.full(3, reg.noise_mm)
+    if model2scanner is None:
+        reg = register(
+            model or Model.from_part(part),
+            scan_points,
+            settings.registration_method,
+            seed=settings.seed,
+            **cell.registration_inputs(),
+        )
+        base["registration"] = reg
+        if reg.status != "ok":
+            return Plan(
+                f"registration_{reg.status}", reg.reason, target=None, box=None, robot=None, **base
+            )
+        pose = reg.model2scanner
+        views = reg.viewpoint.get("points") if reg.viewpoint else views
+        if noise is None and settings.normal == "weighted":
+            noise = np.full(3, reg.noise_mm)  # the registration's own estimate from the scan
+    else:
+        pose = check_transform(model2scanner, "model2scanner", rigid=True)
+    viewpoint = None if views is None else np.asarray(views, float).reshape(-1, 3).mean(axis=0)
     try:
         target = locate_target(
             part,
-            reg.model2scanner,
+            pose,
             scan_points,
             cell.scanner2robot,
             settings.normal,
@@ -229,7 +258,7 @@ def plan_inspection(
     window = box if box is not None else rw
     times = window_times(window, settings.dt_s) if np.isfinite(window.t2) else np.zeros(0)
     poses = carried_poses(cam0, times, speed, d) if len(times) else np.zeros((0, 4, 4))
-    approach: dict[str, Any] = {}
+    approach = None
     status, reason = "ok", ""
     if not rw.ok:
         status, reason = "unreachable", rw.reason
@@ -237,14 +266,9 @@ def plan_inspection(
         home = (
             np.zeros(robot.dof) if settings.q_home is None else np.asarray(settings.q_home, float)
         )
-        t_move = approach_time(robot, home, rw.detail["q_t1"])
+        t_move = approach_time(robot, home, rw.detail.q_t1)
         start = max(rw.t1, t_move)
-        approach = {
-            "seconds": t_move,
-            "feasible": t_move <= rw.t1,
-            "earliest_start_s": start,
-            "model": "slowest joint at its speed limit (no acceleration): a lower bound",
-        }
+        approach = Approach(t_move, t_move <= rw.t1, start)
         if start >= rw.t2:
             status, reason = (
                 "too_late",
@@ -289,12 +313,16 @@ class MethodChoice:
         raise ValueError(f"method must be 'paper' or 'improved', got {method!r}")
 
 
+#: An inspection's status: ``ok``, or the plan's reason why none was possible.
+InspectionStatus = PlanStatus
+
+
 @dataclass(frozen=True)
 class InspectionRun:
     """One inline inspection: its status, the images, per-image results, Table 2."""
 
     method: str
-    status: str  # "ok", or why no inspection was possible (the plan's status)
+    status: InspectionStatus  # "ok", or why no inspection was possible (the plan's status)
     reason: str
     times_s: np.ndarray
     images: list
@@ -311,12 +339,6 @@ class InspectionRun:
 
     def save(self, folder) -> dict[str, str]:
         """Write the images (PNG), ``images.csv`` (one row per image) and ``summary.json``."""
-        from pathlib import Path
-
-        import cv2
-
-        from .io import atomic_path, write_json, write_numeric_csv
-
         out = Path(folder)
         out.mkdir(parents=True, exist_ok=True)
         for k, img in enumerate(self.images):
@@ -336,20 +358,7 @@ class InspectionRun:
                 speed,
             ]
         )
-        write_numeric_csv(
-            out / "images.csv",
-            [
-                "image",
-                "t_s",
-                "center_u_px",
-                "center_v_px",
-                "area_mm2",
-                "area_error_mm2",
-                "movement_mm",
-                "speed_mm_s",
-            ],
-            data.reshape(-1, 8),
-        )
+        write_numeric_csv(out / "images.csv", list(IMAGES_CSV_HEADER), data.reshape(-1, 8))
         write_json(out / "summary.json", self.summary)
         return {
             "images": str(out),
@@ -357,13 +366,197 @@ class InspectionRun:
             "summary": str(out / "summary.json"),
         }
 
+    @classmethod
+    def load(cls, folder) -> InspectionRun:
+        """Read what :meth:`save` wrote (the plan is not saved: None). ValueError when the
+        folder is not an inspection run."""
+        folder = Path(folder)
+        summary = read_json(folder / "summary.json")
+        if not isinstance(summary, dict) or "status" not in summary or "method" not in summary:
+            raise ValueError(f"{folder}: summary.json is not an inspection run's")
+        data = np.zeros((0, 8))
+        if (folder / "images.csv").is_file():
+            data = np.loadtxt(folder / "images.csv", delimiter=",", skiprows=1, ndmin=2)
+            data = data.reshape(-1, len(IMAGES_CSV_HEADER))
+        images = []
+        for k in range(len(data)):
+            img = cv2.imread(str(folder / f"image_{k:03d}.png"), cv2.IMREAD_UNCHANGED)
+            if img is None:
+                raise ValueError(f"{folder}: image_{k:03d}.png is missing or unreadable")
+            images.append(img)
+        centres = data[:, 2:4]
+        delay = None
+        if (d := summary.get("loop_delay_identified_s")) is not None:
+            delay = LoopDelay(
+                d["dead_time"],
+                d["lag"],
+                d.get("gain", float("nan")),
+                d["fit_rms_mm"],
+                int(d.get("frames", 0)),
+            )
+        return cls(
+            method=summary["method"],
+            status=summary["status"],
+            reason=summary.get("reason", ""),
+            times_s=data[:, 1],
+            images=images,
+            centers_px=centres,
+            centers_mm=centres * summary.get("scale_mm_per_px", float("nan")),
+            areas_mm2=data[:, 4],
+            summary=summary,
+            plan=None,
+            delay=delay,
+        )
+
+
+#: The columns of ``images.csv``.
+IMAGES_CSV_HEADER = (
+    "image",
+    "t_s",
+    "center_u_px",
+    "center_v_px",
+    "area_mm2",
+    "area_error_mm2",
+    "movement_mm",
+    "speed_mm_s",
+)
+
 
 def _no_inspection(method, plan, status, reason, extra) -> InspectionRun:
     empty = np.zeros(0)
     summary = {"status": status, "reason": reason, "method": method, **extra}
     return InspectionRun(
-        method, status, reason, empty, [], np.zeros((0, 2)), np.zeros((0, 2)), empty, summary, plan
+        method=method,
+        status=status,
+        reason=reason,
+        times_s=empty,
+        images=[],
+        centers_px=np.zeros((0, 2)),
+        centers_mm=np.zeros((0, 2)),
+        areas_mm2=empty,
+        summary=summary,
+        plan=plan,
     )
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """When the inspection happens: the images' times and the 60 Hz control grid."""
+
+    first_s: float  # the first inspection image
+    image_times_s: np.ndarray
+    control_times_s: np.ndarray  # every 1 / rate from the lead before the first image
+
+
+def schedule(plan: Plan, knowledge: Knowledge, max_images: int | None) -> Schedule | None:
+    """The times of a plan's inspection: the paper's box window within the robot's (else the
+    robot's), from the approach's earliest start; an image every ``image_interval_s`` from
+    ``LEAD_S`` + 0.3 s in; None when the window is too short for two images."""
+    t1, t2 = plan.robot.t1, plan.robot.t2
+    if plan.box is not None and plan.box.ok and max(plan.box.t1, t1) < min(plan.box.t2, t2):
+        t1, t2 = max(plan.box.t1, t1), min(plan.box.t2, t2)
+    if plan.approach is not None:
+        t1 = max(t1, plan.approach.earliest_start_s)
+    first = t1 + LEAD_S + 0.3  # the control grid starts 0.3 s before the lead, at t1
+    interval = knowledge.image_interval_s
+    if first + interval > t2:
+        return None
+    times = first + interval * np.arange(int((t2 - first) / interval) + 1)
+    if max_images:
+        times = times[:max_images]
+    dt = 1.0 / knowledge.rate_hz
+    k_first = int(np.ceil((LEAD_S + 0.3) / dt))
+    t_ctrl = first + dt * (np.arange(k_first + int(round((times[-1] - first) / dt)) + 7) - k_first)
+    return Schedule(first, times, t_ctrl)
+
+
+def _servo(robot, plan, knowledge, sched: Schedule, joints, cam0) -> VisualServo:
+    """The improved method's 60 Hz visual servo on the planned joints (:mod:`iiir.servo`)."""
+    t_ctrl = sched.control_times_s
+    return VisualServo(
+        times=t_ctrl,
+        q_plan=joints,
+        jacobian_inv=np.linalg.inv(robot.jacobian(joints, "camera")),
+        camera_axes=cam0[:3, :3],
+        intrinsics=knowledge.intrinsics,
+        standoff_mm=plan.target.standoff_mm,
+        excite_from=int(np.argmin(np.abs(t_ctrl - (sched.first_s - LEAD_S)))),
+        belt_direction=plan.direction,
+    )
+
+
+def _follow(link: CellLink, servo: VisualServo | None, meter: MarkMeter, bar) -> dict:
+    """Tick the cell until it stops: inspection frames are measured, feedback frames go to
+    the servo, whose corrections are commanded. Returns the images and their results."""
+    out: dict[str, list] = {"t": [], "images": [], "centres": [], "areas": []}
+    while (tick := link.advance()) is not None:
+        if bar is not None:
+            bar.update()
+        for frame in tick.frames:
+            if frame.inspection:
+                centre, area = meter(frame.image)
+                out["t"].append(frame.t)
+                out["images"].append(frame.image)
+                out["centres"].append(centre)
+                out["areas"].append(area)
+            elif servo is not None:
+                start = servo.on_frame(frame, tick.index)
+                if start is not None:
+                    link.command(start, servo.joints(start))
+    return out
+
+
+def _finished(method, extra, plan, seen: dict, meter: MarkMeter, delay) -> InspectionRun:
+    """The run from what :func:`_follow` saw: Table 2's statistics, the run's facts and the
+    identified loop in the summary."""
+    stamps = np.asarray(seen["t"], dtype=float)
+    centres = np.asarray(seen["centres"], dtype=float).reshape(-1, 2)
+    areas = np.asarray(seen["areas"], dtype=float)
+    summary = table2(stamps, centres * meter.scale, areas)
+    summary.update(
+        {
+            "status": "ok",
+            "method": method,
+            **extra,
+            "t1_s": float(stamps[0]),
+            "t2_s": float(stamps[-1]),
+            "scale_mm_per_px": meter.scale,
+        }
+    )
+    if delay is not None:
+        summary["loop_delay_identified_s"] = {
+            "dead_time": delay.dead_time_s,
+            "lag": delay.lag_s,
+            "total": delay.total_s,
+            "fit_rms_mm": delay.rms_mm,
+            "gain": delay.gain,
+            "frames": delay.frames,
+        }
+    return InspectionRun(
+        method=method,
+        status="ok",
+        reason="",
+        times_s=stamps,
+        images=seen["images"],
+        centers_px=centres,
+        centers_mm=centres * meter.scale,
+        areas_mm2=areas,
+        summary=summary,
+        plan=plan,
+        delay=delay,
+    )
+
+
+def _calibrated_cell(knowledge: Knowledge, calibration: str) -> Cell:
+    """The cell with scanner2robot fitted by the method's calibration to the measured pairs
+    (or the oracle's, in a study that isolates later stages)."""
+    from .calibration import calibrate
+
+    s2r = knowledge.oracle.get("scanner2robot")
+    if s2r is None:
+        p, q = knowledge.calibration_pairs
+        s2r = calibrate(p, q, calibration, n_boot=0, folds=0).scanner2robot
+    return replace(knowledge.cell, scanner2robot=s2r)
 
 
 def inspect_part(
@@ -384,126 +577,43 @@ def inspect_part(
     :mod:`iiir.servo` on the feedback frames. Returns the run; its status is
     ``ok`` or the plan's reason why no inspection was possible.
     """
-    from .calibration import calibrate
-
     choice = MethodChoice.of(method)
     part = knowledge.part
     if knowledge.cell.robot is None:  # no default arm: the twin's is not the user's
         raise ValueError("no robot: the cell description names none")
     robot = Robot(knowledge.cell.robot)
     extra = {"seed": knowledge.seed, "part": part.name}
-    s2r = knowledge.oracle.get("scanner2robot")
-    if s2r is None:
-        p, q = knowledge.calibration_pairs
-        s2r = calibrate(p, q, choice.calibration, n_boot=0, folds=0).scanner2robot
-    cell = replace(knowledge.cell, scanner2robot=s2r)
-    registration = None
-    if "model2scanner" in knowledge.oracle:
-        T = knowledge.oracle["model2scanner"]
-        registration = RegistrationResult("ok", T, 1.0, 0.0, 1.0, [], "oracle")
-    plan = plan_inspection(
-        part,
-        knowledge.scan_points,
-        cell,
-        robot,
-        PlanSettings(
-            normal="model" if registration is not None else choice.normal,
-            seed=knowledge.seed,
-            x_range_mm=cell.working_range_x_mm,
-        ),
-        registration=registration,
-    )
+    cell = _calibrated_cell(knowledge, choice.calibration)
+    known_pose = knowledge.oracle.get("model2scanner")  # a study that isolates later stages
+    normal = "model" if known_pose is not None else choice.normal
+    settings = PlanSettings(normal=normal, seed=knowledge.seed, x_range_mm=cell.working_range_x_mm)
+    plan = plan_inspection(part, knowledge.scan_points, cell, robot, settings, None, known_pose)
     if not plan.ok:
         return _no_inspection(method, plan, plan.status, plan.reason, extra)
-    # the window: the paper's box window within the robot's, else the robot's
-    t1, t2 = plan.robot.t1, plan.robot.t2
-    if plan.box is not None and plan.box.ok and max(plan.box.t1, t1) < min(plan.box.t2, t2):
-        t1, t2 = max(plan.box.t1, t1), min(plan.box.t2, t2)
-    t1 = max(t1, plan.approach.get("earliest_start_s", t1))
-    first = t1 + LEAD_S + 0.3  # the control grid starts 0.3 s before the lead, at t1
-    interval = knowledge.image_interval_s
-    if first + interval > t2:
+    sched = schedule(plan, knowledge, max_images)
+    if sched is None:
         return _no_inspection(method, plan, "too_late", "the window is too short to inspect", extra)
-    times = first + interval * np.arange(int((t2 - first) / interval) + 1)
-    if max_images:
-        times = times[:max_images]
-    dt = 1.0 / knowledge.rate_hz
-    k_first = int(np.ceil((LEAD_S + 0.3) / dt))
-    t_ctrl = first + dt * (np.arange(k_first + int(round((times[-1] - first) / dt)) + 7) - k_first)
     cam0 = plan.target.camera2robot(plan.direction)
-    path = carried_poses(cam0, t_ctrl, plan.speed_mm_s, plan.direction)
+    path = carried_poses(cam0, sched.control_times_s, plan.speed_mm_s, plan.direction)
     ik = robot.ik_trajectory(path, "camera")
     if not np.all(ik.success):
         return _no_inspection(method, plan, "unreachable", "IK fails along the window", extra)
-    link.start(t_ctrl, ik.joints, times)
+    link.start(sched.control_times_s, ik.joints, sched.image_times_s)
     servo = None
     if choice.feedback:
-        J = robot.jacobian(ik.joints, "camera")
-        servo = VisualServo(
-            times=t_ctrl,
-            q_plan=ik.joints,
-            jacobian_inv=np.linalg.inv(J),
-            camera_axes=cam0[:3, :3],
-            intrinsics=knowledge.intrinsics,
-            standoff_mm=plan.target.standoff_mm,
-            excite_from=int(np.argmin(np.abs(t_ctrl - (first - LEAD_S)))),
-            belt_direction=plan.direction,
-        )
+        servo = _servo(robot, plan, knowledge, sched, ik.joints, cam0)
         link.command(0, servo.joints(0))
         link.set_roi(*servo.roi())
-    scale = (
-        paper.IMAGE_SCALE_MM_PER_PX
-        if choice.measurement == "paper"
-        else knowledge.intrinsics.scale_mm_per_px(plan.target.standoff_mm)
+    meter = MarkMeter.of(choice.measurement, knowledge.intrinsics, plan.target.standoff_mm, part)
+    bar = tqdm(
+        total=len(sched.control_times_s),
+        desc=f"inspect ({method})",
+        unit="tick",
+        disable=not progress,
     )
-    face_mm = tuple(part.mark["face_size_mm"]) if part.mark else None
-    stamps, images, centres, areas = [], [], [], []
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(t_ctrl), desc=f"inspect ({method})", unit="tick")
-    while (tick := link.advance()) is not None:
-        if bar is not None:
-            bar.update()
-        for frame in tick.frames:
-            if frame.inspection:
-                m = measure_mark(frame.image, choice.measurement, face_mm)
-                stamps.append(frame.t)
-                images.append(frame.image)
-                centres.append(m.center_px)
-                areas.append(area_mm2(m, scale, choice.measurement) if m.found else np.nan)
-            elif servo is not None:
-                start = servo.on_frame(frame, tick.index)
-                if start is not None:
-                    link.command(start, servo.joints(start))
-    if bar is not None:
-        bar.close()
-    centres = np.asarray(centres, dtype=float).reshape(-1, 2)
-    stamps = np.asarray(stamps, dtype=float)
-    areas = np.asarray(areas, dtype=float)
-    summary = table2(stamps, centres * scale, areas)
-    summary.update(
-        {
-            "status": "ok",
-            "method": method,
-            **extra,
-            "t1_s": float(stamps[0]),
-            "t2_s": float(stamps[-1]),
-            "scale_mm_per_px": scale,
-        }
-    )
-    delay = servo.delay if servo is not None else None
-    if delay is not None:
-        summary["loop_delay_identified_s"] = {
-            "dead_time": delay.dead_time_s,
-            "lag": delay.lag_s,
-            "total": delay.total_s,
-            "fit_rms_mm": delay.rms_mm,
-        }
-    return InspectionRun(
-        method, "ok", "", stamps, images, centres, centres * scale, areas, summary, plan, delay
-    )
+    with bar:
+        seen = _follow(link, servo, meter, bar)
+    return _finished(method, extra, plan, seen, meter, servo.delay if servo else None)
 
 
 def run_inspection(

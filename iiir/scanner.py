@@ -139,6 +139,11 @@ class Scan:
             truth_path = write_json(truth_path_for(path), self.truth_dict())
         return path, truth_path
 
+    @classmethod
+    def load(cls, path: str | Path) -> Scan:
+        """Read what :meth:`save` wrote (:func:`read_scan`)."""
+        return read_scan(path)
+
 
 def truth_path_for(scan_path: str | Path) -> Path:
     """Where the truth of a twin scan is written: ``scan.ply`` -> ``scan.truth.json``."""

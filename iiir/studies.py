@@ -20,6 +20,7 @@ from .motion import ERROR_SOURCES, ErrorModel
 from .parallel import map_tasks
 from .parts import Part
 from .pipeline import InspectionRun, run_inspection
+from .timing import reachable_interval
 
 
 def rms(values: Iterable[float]) -> float:
@@ -606,14 +607,14 @@ def placement_study(robot, cam0: np.ndarray, offsets_mm, xs: np.ndarray, speed: 
     for dy in offsets_mm:
         cam = cam0.copy()
         cam[1, 3] += dy
-        out = robot.reachable_interval(cam, xs, velocity_mm_s=[speed, 0, 0])
-        ok = out["reachable"]
+        out = reachable_interval(robot, cam, xs, velocity_mm_s=[speed, 0, 0])
+        ok = out.reachable
         mm = np.full(len(xs), np.nan)
-        mm[ok] = robot.manipulability(out["joints"][ok])
+        mm[ok] = robot.manipulability(out.joints[ok])
         curves[float(dy)] = mm
-        inside = (xs >= out["x_min"]) & (xs <= out["x_max"])
+        inside = (xs >= out.x_min) & (xs <= out.x_max)
         least = float(np.nanmin(mm[inside])) if inside.any() else None
-        rows.append([float(dy), out["x_min"], out["x_max"], least])
+        rows.append([float(dy), out.x_min, out.x_max, least])
     return curves, rows
 
 

@@ -7,11 +7,13 @@ runs along +X of R, so only the X component moves (Eq. (9)).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass
+from typing import Literal
 
 import numpy as np
 
 from .frames import check_transform
+from .ik import check_poses
 
 
 def carried_poses(
@@ -31,14 +33,40 @@ def carried_poses(
 
 
 @dataclass(frozen=True)
+class BoxDetail:
+    """How a box window (Eqs. (9)-(11)) came about."""
+
+    x_range_mm: tuple[float, float]  # [P_x,min, P_x,max]
+    camera_x0_mm: float  # P'_c,x(0)
+    t1_unclipped: float | None = None  # Eq. (10) before the clip to the scan time
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+@dataclass(frozen=True)
+class RobotDetail:
+    """How the robot's own window came about: the sampling, and what it found."""
+
+    step_s: float
+    horizon_s: float
+    camera_x_range_mm: tuple[float, float] | None = None  # the camera's x over the window
+    peak_speed_ratio: float | None = None  # largest joint speed over its limit inside
+    q_t1: np.ndarray | None = None  # the joints at t1 (not written to JSON)
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in asdict(self).items() if v is not None and k != "q_t1"}
+
+
+@dataclass(frozen=True)
 class Window:
     """A time interval [t1, t2] (s, from the scan) in which the inspection can be done."""
 
     t1: float
     t2: float
-    status: str  # "ok" or "empty"
+    status: Literal["ok", "empty"]
     reason: str = ""
-    detail: dict = field(default_factory=dict)
+    detail: BoxDetail | RobotDetail | None = None
 
     @property
     def ok(self) -> bool:
@@ -54,7 +82,7 @@ class Window:
             "t2": self.t2,
             "status": self.status,
             "reason": self.reason,
-            **self.detail,
+            **(self.detail.to_dict() if self.detail is not None else {}),
         }
 
 
@@ -91,7 +119,7 @@ def box_window(
         raise ValueError(f"the belt speed must be positive, got {speed_mm_s}")
     d = unit_direction(direction)
     vx = speed_mm_s * d[0]
-    detail = {"x_range_mm": [lo, hi], "camera_x0_mm": x0}
+    detail = BoxDetail((lo, hi), x0)
     if abs(vx) < 1e-12:
         if lo <= x0 <= hi:
             return Window(0.0, float("inf"), "ok", "the belt does not move the camera's X", detail)
@@ -104,7 +132,7 @@ def box_window(
         )
     ta, tb = (lo - x0) / vx, (hi - x0) / vx  # Eqs. (10) and (11)
     t1_raw, t2 = min(ta, tb), max(ta, tb)
-    detail["t1_unclipped"] = t1_raw
+    detail = BoxDetail((lo, hi), x0, t1_raw)
     if t2 <= 0:
         return Window(t1_raw, t2, "empty", "the part has already left the working range", detail)
     return Window(max(t1_raw, 0.0), t2, "ok", "", detail)
@@ -138,23 +166,22 @@ def robot_window(
     t = np.arange(0.0, horizon_s + 1e-9, step_s)
     d = unit_direction(direction)
     poses = carried_poses(camera2robot_t0, t, speed_mm_s, d)
-    span = robot.reachable_span(poses, "camera", velocity_mm_s=speed_mm_s * d)
-    detail = {"step_s": step_s, "horizon_s": horizon_s}
-    if not span["any"]:
+    span = reachable_span(robot, poses, speed_mm_s * d)
+    if not span.found:
         return Window(
             float("nan"),
             float("nan"),
             "empty",
             "the robot reaches no camera pose along the belt in the horizon",
-            detail,
+            RobotDetail(step_s, horizon_s),
         )
-    i, j = span["first"], span["last"]
-    detail.update(
-        {
-            "camera_x_range_mm": [float(poses[i, 0, 3]), float(poses[j, 0, 3])],
-            "peak_speed_ratio": float(np.nanmax(span["speed_ratio"][i : j + 1])),
-            "q_t1": span["joints"][i],
-        }
+    i, j = span.first, span.last
+    detail = RobotDetail(
+        step_s,
+        horizon_s,
+        camera_x_range_mm=(float(poses[i, 0, 3]), float(poses[j, 0, 3])),
+        peak_speed_ratio=float(np.nanmax(span.speed_ratio[i : j + 1])),
+        q_t1=span.joints[i],
     )
     return Window(float(t[i]), float(t[j]), "ok", "", detail)
 
@@ -164,3 +191,149 @@ def approach_time(robot, q_from: np.ndarray, q_to: np.ndarray) -> float:
     limit, each joint moving at once (acceleration is not modelled: a lower bound)."""
     dq = np.abs(np.asarray(q_to, dtype=float) - np.asarray(q_from, dtype=float))
     return float(np.max(dq / robot.velocity_limits))
+
+
+# --------------------------------------------------------------- what the robot can follow
+
+
+@dataclass(frozen=True)
+class Span:
+    """The longest contiguous run of a pose sequence a robot can follow on one branch.
+
+    ``found`` says whether there is one; ``first`` and ``last`` are its indices
+    (-1 without one); per pose ``reachable`` (IK solved within the limits),
+    ``speed_ratio`` (largest joint speed over its limit while following; NaN
+    when no velocity was given), ``feasible`` and ``joints`` (rad).
+    """
+
+    found: bool
+    first: int
+    last: int
+    reachable: np.ndarray
+    speed_ratio: np.ndarray
+    feasible: np.ndarray
+    joints: np.ndarray
+
+    @property
+    def length(self) -> int:
+        return self.last - self.first if self.found else -1
+
+
+def reachable_span(
+    robot, poses, velocity_mm_s=None, *, frame: str = "camera", q_start=None
+) -> Span:
+    """The longest contiguous run of a pose sequence the robot can follow on one branch.
+
+    Of 16 poses spread along the sequence, those a multi-start IK solves
+    give up to three seeds (the first, the middle and the last of them,
+    which may lie on different configuration branches); from each the
+    poses are solved as one trajectory both ways, and the longest feasible
+    run wins. A pose is feasible when it is solved within the joint limits
+    and, with ``velocity_mm_s``, when the joint speeds that moving the
+    camera at that velocity needs are within the robot's limits and no
+    singularity lies between it and its neighbours (the Jacobian's
+    determinant keeps its sign).
+    """
+    P = check_poses(poses)
+    n = len(P)
+    best = Span(
+        False,
+        -1,
+        -1,
+        reachable=np.zeros(n, bool),
+        speed_ratio=np.full(n, np.nan),
+        feasible=np.zeros(n, bool),
+        joints=np.full((n, robot.dof), np.nan),
+    )
+    probe = np.unique(np.linspace(0, n - 1, min(n, 16)).round().astype(int))
+    first = robot.ik(P[probe], frame, q0=q_start)
+    hits = np.flatnonzero(first.success)
+    for k in sorted({hits[0], hits[len(hits) // 2], hits[-1]}) if len(hits) else []:
+        run = _span_from(robot, P, frame, velocity_mm_s, int(probe[k]), first.joints[k])
+        if run.length > best.length:
+            best = run
+    return best
+
+
+def _span_from(robot, P, frame, velocity_mm_s, seed: int, q_seed: np.ndarray) -> Span:
+    """The feasible run around ``seed``, solving both ways from ``q_seed``."""
+    n = len(P)
+    up = robot.ik_trajectory(P[seed:], frame, q_start=q_seed)
+    down = robot.ik_trajectory(P[: seed + 1][::-1], frame, q_start=q_seed)
+    q = np.concatenate([down.joints[::-1][:-1], up.joints])
+    ok = np.concatenate([down.success[::-1][:-1], up.success])
+    ratio = np.full(n, np.nan)
+    good = ok.copy()
+    if velocity_mm_s is not None:
+        ratio = np.full(n, np.inf)
+        if ok.any():
+            qd = robot.following_joint_speeds(q[ok], velocity_mm_s, frame)
+            ratio[ok] = np.max(np.abs(qd) / robot.velocity_limits, axis=1)
+            # a singularity between two samples (the Jacobian's determinant changes
+            # sign) needs unbounded joint speed somewhere between them
+            det = np.full(n, np.nan)
+            det[ok] = np.linalg.det(robot.jacobian(q[ok], frame))
+            flip = np.sign(det[1:]) * np.sign(det[:-1]) < 0
+            ratio[:-1][flip] = np.inf
+            ratio[1:][flip] = np.inf
+        good &= ratio <= 1.0
+    lo = hi = seed
+    if good[seed]:
+        while lo > 0 and good[lo - 1]:
+            lo -= 1
+        while hi < n - 1 and good[hi + 1]:
+            hi += 1
+    found = bool(good[seed])
+    return Span(
+        found,
+        lo if found else -1,
+        hi if found else -1,
+        reachable=ok,
+        speed_ratio=ratio,
+        feasible=good,
+        joints=q,
+    )
+
+
+@dataclass(frozen=True)
+class ReachableInterval:
+    """The x-range a robot reaches and can follow for poses that differ only by x.
+
+    ``x_min`` and ``x_max`` (mm, NaN when nothing is reachable), and per x of
+    ``x_mm``: ``reachable``, ``speed_ok``, ``speed_ratio`` and ``joints``.
+    """
+
+    x_mm: np.ndarray
+    x_min: float
+    x_max: float
+    reachable: np.ndarray
+    speed_ok: np.ndarray
+    speed_ratio: np.ndarray
+    joints: np.ndarray
+
+
+def reachable_interval(
+    robot, template, x_mm: np.ndarray, velocity_mm_s=None, *, frame: str = "camera", q_start=None
+) -> ReachableInterval:
+    """The x-range the robot reaches for poses that differ from ``template`` only by x.
+
+    This turns the paper's working range [P_x,min, P_x,max] into a property
+    of the robot: see :func:`reachable_span` for what counts as reachable.
+    """
+    x = np.asarray(x_mm, dtype=float)
+    if x.ndim != 1 or len(x) < 2 or np.any(np.diff(x) <= 0):
+        raise ValueError("x_mm must be an increasing 1-D grid of at least 2 values")
+    T = check_transform(template, "template", rigid=True)
+    poses = np.repeat(T[None], len(x), axis=0)
+    poses[:, 0, 3] = x
+    span = reachable_span(robot, poses, velocity_mm_s, frame=frame, q_start=q_start)
+    nan = float("nan")
+    return ReachableInterval(
+        x_mm=x,
+        x_min=float(x[span.first]) if span.found else nan,
+        x_max=float(x[span.last]) if span.found else nan,
+        reachable=span.reachable,
+        speed_ok=span.speed_ratio <= 1.0,
+        speed_ratio=span.speed_ratio,
+        joints=span.joints,
+    )

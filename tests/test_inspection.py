@@ -227,6 +227,30 @@ def test_same_seed_same_summary(plate):
     assert dumps_json(a.summary) == dumps_json(b.summary)
 
 
+def test_a_saved_run_loads_back(plate, tmp_path):
+    from iiir.pipeline import InspectionRun
+
+    run = run_inspection(plate, seed=6, method="improved", max_images=3)
+    run.save(tmp_path / "run")
+    back = InspectionRun.load(tmp_path / "run")
+    assert (back.method, back.status, back.plan) == ("improved", "ok", None)
+    # images.csv keeps six decimals: back to half a unit of the last
+    for got, want in [
+        (back.times_s, run.times_s),
+        (back.centers_px, run.centers_px),
+        (back.centers_mm, run.centers_mm),
+        (back.areas_mm2, run.areas_mm2),
+    ]:
+        np.testing.assert_allclose(got, want, rtol=0, atol=5.1e-7)
+    assert len(back.images) == 3 and all(
+        np.array_equal(x, y) for x, y in zip(back.images, run.images, strict=True)
+    )
+    assert back.delay == run.delay
+    (tmp_path / "run" / "summary.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="not an inspection run"):
+        InspectionRun.load(tmp_path / "run")
+
+
 def test_cli_inspect(tmp_path, capsys):
     capsys.readouterr()
     assert (

@@ -66,9 +66,9 @@ def test_plate_pose_is_recovered_within_its_statistical_bound(models, seed):
     assert res.method == "prior" and res.status == "ok", res.reason
     e = _errors(res, scan, _model(models, "plate"), part)
     assert e["target_mm"] < 0.6 and e["rotation_deg"] < 0.6
-    assert res.pose_std["outline_held_directions"] == 0
+    assert res.pose_std.outline_held_directions == 0
     # the predicted std is of the size of the errors the Monte Carlo sees
-    assert 0.05 < res.pose_std["translation_mm"] < 0.5
+    assert 0.05 < res.pose_std.translation_mm < 0.5
 
 
 @pytest.mark.parametrize("method", ["prior", "general"])

@@ -7,10 +7,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+import iiir.ik
+from iiir import motion
 from iiir.cli import main
 from iiir.frames import make_transform, normal_from_angles
 from iiir.robot import ROBOTS_DIR, Robot
 from iiir.targeting import camera_pose
+from iiir.timing import reachable_interval
 
 
 def _published_joints(name):
@@ -101,20 +104,28 @@ def test_ik_round_trip_of_random_reachable_poses(name):
     np.testing.assert_allclose(back, robot.fk(q), atol=1e-3)
 
 
-def test_closed_form_branches_all_reproduce_the_pose(irb):
-    q = np.random.default_rng(4).uniform(irb.lower * 0.8, irb.upper * 0.8, (30, 6))
-    T = irb.fk(q)
-    sols = irb.ik_closed_form(T)
+@pytest.mark.parametrize("name", ["abb_irb2400", "ur5"])
+def test_closed_form_branches_all_reproduce_the_pose(name):
+    robot = Robot(name)
+    q = np.random.default_rng(4).uniform(robot.lower * 0.8, robot.upper * 0.8, (100, 6))
+    T = robot.fk(q)
+    sols = robot.ik_closed_form(T)
     for k in range(len(q)):
         valid = ~np.isnan(sols[k, :, 0])
-        assert valid.sum() >= 4
-        Tk = irb.fk(sols[k, valid])
+        assert valid.sum() >= 2
+        Tk = robot.fk(sols[k, valid])
         np.testing.assert_allclose(Tk, np.broadcast_to(T[k], Tk.shape), atol=1e-7)
         # the configuration we started from is one of the branches (angles mod 2 pi)
         d = np.angle(np.exp(1j * (sols[k, valid] - q[k])))
         assert np.min(np.abs(d).max(axis=1)) < 1e-7
-    with pytest.raises(ValueError, match="not spherical"):
-        Robot("ur5").ik_closed_form(T[:1])
+
+
+def test_an_arm_without_a_closed_form_says_so():
+    other = Robot("ur5")
+    other.name = "ur5_edited"  # a description the closed forms do not know
+    assert not other.has_closed_form
+    with pytest.raises(ValueError, match="no closed-form IK for ur5_edited"):
+        other.ik_closed_form(np.eye(4))
 
 
 def _following(n=600, x0=-300.0):
@@ -147,7 +158,7 @@ def test_the_closed_form_path_equals_the_numerical_one(irb, monkeypatch):
     poses = _following(300)
     q0 = irb.ik(poses[:1] @ irb.flange2camera).joints[0]
     fast = irb.ik_trajectory(poses, "camera", q_start=q0)
-    monkeypatch.setattr(irb, "_trajectory_closed_form", lambda *a: None)
+    monkeypatch.setattr(iiir.ik, "trajectory_closed_form", lambda *a: None)
     slow = irb.ik_trajectory(poses, "camera", q_start=q0)
     assert fast.success.all() and slow.success.all()
     np.testing.assert_allclose(fast.joints, slow.joints, atol=1e-6)
@@ -191,12 +202,12 @@ def test_joint_rates_and_limits(irb):
 def test_reachable_interval_along_the_belt(irb):
     template = _following(1)[0]
     x = np.arange(-2000.0, 2000.0, 50.0)
-    out = irb.reachable_interval(template, x, velocity_mm_s=[33.8, 0, 0])
-    assert out["x_min"] < template[0, 3] < out["x_max"]
-    assert out["x_max"] - out["x_min"] > 500.0
-    inside = (x >= out["x_min"]) & (x <= out["x_max"])
-    assert out["reachable"][inside].all()
-    assert not out["reachable"][[0, -1]].any()  # 2 m out along the belt is beyond reach
+    out = reachable_interval(irb, template, x, velocity_mm_s=[33.8, 0, 0])
+    assert out.x_min < template[0, 3] < out.x_max
+    assert out.x_max - out.x_min > 500.0
+    inside = (x >= out.x_min) & (x <= out.x_max)
+    assert out.reachable[inside].all()
+    assert not out.reachable[[0, -1]].any()  # 2 m out along the belt is beyond reach
 
 
 def test_link_offset_sensitivity_matches_an_edited_description(irb, tmp_path):
@@ -204,7 +215,7 @@ def test_link_offset_sensitivity_matches_an_edited_description(irb, tmp_path):
     import torch
 
     q = np.array([[1.6, 1.0, 1.0, -0.6, -1.5, -1.5]])
-    S = irb.offset_sensitivity(q)
+    S = motion.offset_sensitivity(irb, q)
     text = (
         (ROBOTS_DIR / "abb_irb2400.urdf").read_text().replace('xyz="0.497 0 0"', 'xyz="0.498 0 0"')
     )
@@ -228,7 +239,7 @@ def test_bad_inputs(irb):
     with pytest.raises(ValueError, match="frame"):
         irb.ik(np.eye(4), frame="tcp")
     with pytest.raises(ValueError, match="increasing"):
-        irb.reachable_interval(np.eye(4), np.array([1.0, 0.0]))
+        reachable_interval(irb, np.eye(4), np.array([1.0, 0.0]))
 
 
 def test_cli_ik(tmp_path, capsys):

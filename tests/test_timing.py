@@ -43,7 +43,7 @@ def test_empty_and_clipped_windows():
     past = box_window([400.0, 0.0, 0.0], 33.8, (-300.0, 300.0))
     assert past.status == "empty" and "already left" in past.reason
     inside = box_window([0.0, 0.0, 0.0], 33.8, (-300.0, 300.0))
-    assert inside.t1 == 0.0 and inside.detail["t1_unclipped"] < 0
+    assert inside.t1 == 0.0 and inside.detail.t1_unclipped < 0
     assert window_times(past, 0.5).size == 0
     with pytest.raises(ValueError, match="x range"):
         box_window([0, 0, 0], 33.8, (300.0, -300.0))

@@ -27,7 +27,7 @@ from .scanstats import ScanStats, estimate_viewpoint, scan_stats
 from .steps import clean_scan, fgr, paper_pipeline, preprocess, refine_icp, to_cloud
 from .surface import refine_surface
 from .symmetry import Symmetries, canonical, model_symmetries
-from .verify import Candidate, decide, pose_distance, pose_std
+from .verify import Candidate, PoseStd, decide, pose_distance, pose_std
 
 __all__ = [
     "CLOUD_EXTENSIONS",
@@ -52,6 +52,7 @@ __all__ = [
     "pose_distance",
     "pose_errors",
     "pose_std",
+    "PoseStd",
     "preprocess",
     "principal_turns",
     "quiet_open3d",

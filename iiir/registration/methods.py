@@ -384,7 +384,6 @@ def _grade(
                 method=method,
                 reason="no pose that explains the scan rests on the belt",
                 noise_mm=sigma,
-                pose_std={},
             )
         cands = resting
     own, refined = None, None

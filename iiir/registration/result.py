@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -10,7 +10,7 @@ import numpy as np
 
 from ..frames import check_transform
 from ..io import read_json, write_json
-from .verify import Candidate
+from .verify import Candidate, PoseStd
 
 Status = Literal["ok", "failed", "ambiguous"]
 STATUSES: tuple[str, ...] = ("ok", "failed", "ambiguous")
@@ -29,7 +29,7 @@ class RegistrationResult:
     method: str
     reason: str = ""
     noise_mm: float = float("nan")
-    pose_std: dict[str, float] = field(default_factory=dict)
+    pose_std: PoseStd | None = None
     seconds: float = float("nan")
     symmetries: dict[str, Any] = field(default_factory=dict)
     scan: dict[str, Any] = field(default_factory=dict)
@@ -52,7 +52,7 @@ class RegistrationResult:
             "inlier_rmse_mm": self.inlier_rmse_mm,
             "coverage": self.coverage,
             "noise_mm": self.noise_mm,
-            "pose_std": self.pose_std,
+            "pose_std": asdict(self.pose_std) if self.pose_std is not None else {},
             "symmetries": self.symmetries,
             "candidates": [c.to_dict() for c in self.candidates],
             "scan": self.scan,
@@ -101,7 +101,7 @@ class RegistrationResult:
             method=str(d.get("method", "")),
             reason=str(d.get("reason", "")),
             noise_mm=num("noise_mm"),
-            pose_std=dict(d.get("pose_std") or {}),
+            pose_std=PoseStd.from_dict(d.get("pose_std") or {}),
             seconds=num("seconds"),
             symmetries=dict(d.get("symmetries") or {}),
             scan=dict(d.get("scan") or {}),

@@ -221,7 +221,30 @@ def merge(
     return out
 
 
-def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint) -> dict[str, float]:
+@dataclass(frozen=True)
+class PoseStd:
+    """The predicted std of a pose from the surfaces the scan saw."""
+
+    rotation_deg: float  # the largest over directions
+    translation_mm: float  # of the model centroid, the largest over directions
+    outline_held_directions: int  # directions the surfaces leave free (held by the outline)
+
+    def __str__(self) -> str:
+        return (
+            f"rotation {self.rotation_deg:.3f} deg, translation {self.translation_mm:.3f} mm, "
+            f"{self.outline_held_directions} directions held by the outline"
+        )
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PoseStd | None:
+        if not d:
+            return None
+        return cls(
+            float(d["rotation_deg"]), float(d["translation_mm"]), int(d["outline_held_directions"])
+        )
+
+
+def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint) -> PoseStd:
     """Predicted std of the pose from the surfaces the scan saw: rotation (deg) and the model
     centroid's position (mm), the largest over directions.
 
@@ -245,17 +268,17 @@ def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint) -> dict[s
     vals, vecs = np.linalg.eigh(Di @ H @ Di)
     strong = vals >= WEAK_EIGEN * max(vals.max(), 1e-300)
     cov = Di @ (vecs[:, strong] / vals[strong]) @ vecs[:, strong].T @ Di
-    return {
-        "rotation_deg": float(np.degrees(np.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]).max(), 0)))),
-        "translation_mm": float(np.sqrt(max(np.linalg.eigvalsh(cov[3:, 3:]).max(), 0))),
-        "outline_held_directions": int((~strong).sum()),
-    }
+    return PoseStd(
+        rotation_deg=float(np.degrees(np.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]).max(), 0)))),
+        translation_mm=float(np.sqrt(max(np.linalg.eigvalsh(cov[3:, 3:]).max(), 0))),
+        outline_held_directions=int((~strong).sum()),
+    )
 
 
 def decide(
     model: Model,
     candidates: list[Candidate],
-    std: dict[str, float],
+    std: PoseStd,
     stats: ScanStats,
     sigma: float,
     own: Candidate | None = None,
@@ -312,8 +335,8 @@ def decide(
             f"{len(rivals) + 1} clearly different poses explain the scan equally well"
         )
     if not (
-        std.get("translation_mm", 0.0) <= MAX_POSE_STD_SHARE * model.scale_mm
-        and std.get("rotation_deg", 0.0) <= MAX_POSE_STD_DEG
+        std.translation_mm <= MAX_POSE_STD_SHARE * model.scale_mm
+        and std.rotation_deg <= MAX_POSE_STD_DEG
     ):
         return "ambiguous", "the scan's geometry does not pin the pose down"
     return "ok", ""
