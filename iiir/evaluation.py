@@ -144,7 +144,7 @@ def wrong_model_scans(pairs: Sequence[tuple[str, str]], seeds: Iterable[int]):
 def study_models(names: Iterable[str]) -> dict[str, Model]:
     """The models a study registers against: library parts and the bunny."""
     out = {}
-    for name in set(names):
+    for name in dict.fromkeys(names):  # the given order, each once
         if name == "bunny":
             from .datasets import load_bunny
 

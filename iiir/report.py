@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -108,6 +109,17 @@ def run_notebook(path: Path, timeout: int = 3600) -> float:
     return time.perf_counter() - start
 
 
+#: glibc's allocator kept from returning and re-faulting memory on every large temporary
+#: array (images, point clouds, Jacobians): the kernels and their Dask workers inherit it.
+#: On this 2-core machine it cuts the main job's page faults from about 185 million to a
+#: tenth and its system time by about two thirds (environment.md).
+MALLOC_TUNING = {
+    "MALLOC_MMAP_THRESHOLD_": str(32 * 2**20),
+    "MALLOC_TRIM_THRESHOLD_": str(2**30),
+    "MALLOC_TOP_PAD_": str(64 * 2**20),
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m iiir.report",
@@ -115,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("notebooks", nargs="*", help="notebooks to run (default: all)")
     args = parser.parse_args(argv)
+    for key, value in MALLOC_TUNING.items():
+        os.environ.setdefault(key, value)
     paths = [Path(p) for p in args.notebooks] or sorted(NOTEBOOKS_DIR.glob("[0-9]*.ipynb"))
     for path in paths:
         print(f"running {path.name} ...", flush=True)

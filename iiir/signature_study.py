@@ -89,9 +89,10 @@ def paper_roc(blobs, verifications=(50.0, 75.0, 95.0, 100.0)):
     tolerance: rows (tolerance, known recognized, unknown void); and the calibrated
     tolerance at each."""
     objects = [S.train_object(c, b) for c, b in blobs.items()]
+    cases = S.paper_cases(objects, blobs)  # the same leave-one-out cases at every verification
     out = {}
     for v in verifications:
-        tol, cal = S.calibrate_paper_tolerance(objects, blobs, verification=v)
+        tol, cal = S.calibrate_paper_tolerance(objects, blobs, verification=v, cases=cases)
         out[v] = {"tolerance": tol, **cal}
     return out
 

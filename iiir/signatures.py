@@ -89,6 +89,16 @@ class Blob:
     descriptors: dict[str, float]
     hu: np.ndarray  # (7,) the invariant moments, log-scaled
     blobs: int = 1  # how many blobs the image held (the largest is this one)
+    #: signatures computed of this blob, by their settings (read-only arrays): a blob is
+    #: matched against many objects and tolerances, its signatures once
+    _signatures: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def _signature(self, key: tuple, compute) -> np.ndarray:
+        if key not in self._signatures:
+            sig = compute()
+            sig.setflags(write=False)
+            self._signatures[key] = sig
+        return self._signatures[key]
 
     @property
     def size(self) -> float:
@@ -193,7 +203,14 @@ def _ray_hits(contour: np.ndarray, origin: np.ndarray, directions: np.ndarray) -
 def polar_signature(blob: Blob, n_rulers: int = N_RULERS, normalize: bool = True) -> np.ndarray:
     """The polar signature: ruler lengths from the centroid to the outline's farthest crossing,
     every 360 / n degrees, starting on the MIA (so that it does not depend on the part's
-    rotation); relative to sqrt(area) when ``normalize``."""
+    rotation); relative to sqrt(area) when ``normalize``. Computed once per blob and
+    settings (a read-only array)."""
+    return blob._signature(
+        ("polar", n_rulers, normalize), lambda: _polar_signature(blob, n_rulers, normalize)
+    )
+
+
+def _polar_signature(blob: Blob, n_rulers: int, normalize: bool) -> np.ndarray:
     ang = np.arctan2(blob.mia[1], blob.mia[0]) + 2 * np.pi * np.arange(n_rulers) / n_rulers
     dirs = np.column_stack([np.cos(ang), np.sin(ang)])
     t = _ray_hits(blob.contour, blob.centroid, dirs)
@@ -205,7 +222,13 @@ def polar_signature(blob: Blob, n_rulers: int = N_RULERS, normalize: bool = True
 def linear_offset_signature(blob: Blob, offsets=OFFSETS, normalize: bool = True) -> np.ndarray:
     """The linear offset signature: ruler lengths across the part, perpendicular to the MIA, at
     set offsets along it (shares of the part's extent along the MIA), each from the outline's
-    first crossing to its last; relative to sqrt(area) when ``normalize``."""
+    first crossing to its last; relative to sqrt(area) when ``normalize``. Computed once per
+    blob and settings (a read-only array)."""
+    key = ("linear", tuple(float(f) for f in offsets), normalize)
+    return blob._signature(key, lambda: _linear_offset_signature(blob, offsets, normalize))
+
+
+def _linear_offset_signature(blob: Blob, offsets, normalize: bool) -> np.ndarray:
     rel = blob.contour - blob.centroid
     along = rel @ blob.mia
     lo, hi = along.min(), along.max()
@@ -331,11 +354,14 @@ def other_sense(polar: np.ndarray) -> np.ndarray:
     return np.roll(polar, -(n // 2), axis=-1)
 
 
-def verify_signature(obj: TrainedObject, signature: np.ndarray, tolerance: float) -> float:
+def verify_signature(
+    obj: TrainedObject, signature: np.ndarray, tolerance: float, senses=None
+) -> float:
     """The percentage of rulers within the trained mean +/- the tolerance (relative), the
-    signature started from the MIA's better end (see :func:`train_object`)."""
+    signature started from the MIA's better end (see :func:`train_object`; ``senses``, the
+    signature from both ends, when the caller has them)."""
     best = 0.0
-    for sig in (signature, other_sense(signature)):
+    for sig in senses if senses is not None else (signature, other_sense(signature)):
         ok = np.abs(sig - obj.polar_mean) <= tolerance * obj.polar_mean
         best = max(best, float(100.0 * ok.mean()))
     return best
@@ -398,11 +424,12 @@ def recognize_paper(
         )
         cls = nearest.name
     best, best_pct, best_err = None, -1.0, np.inf
+    senses = (sig, other_sense(sig))
     for o in candidates:
-        pct = verify_signature(o, sig, tolerance)
+        pct = verify_signature(o, sig, tolerance, senses)
         err = min(
             float(np.mean(np.abs(x - o.polar_mean) / np.maximum(o.polar_mean, 1e-9)))
-            for x in (sig, other_sense(sig))
+            for x in senses
         )
         if pct > best_pct or (pct == best_pct and err < best_err):
             best, best_pct, best_err = o, pct, err
@@ -831,25 +858,38 @@ class SignatureModel:
             raise ValueError(f"signature model {path} is damaged ({exc})") from None
 
 
+def paper_cases(objects: list[TrainedObject], blobs_by_name: dict[str, list[Blob]]) -> list:
+    """The leave-one-out cases of :func:`calibrate_paper_tolerance`: per training instance,
+    its name, blob and signature, the objects with its own trained without it, and the
+    other objects only; of each, just those whose class holds the blob (no other object
+    can answer in :func:`recognize_paper`, at any tolerance)."""
+    cases = []
+    for name, blobs in blobs_by_name.items():
+        others = [o for o in objects if o.name != name]
+        for i, b in enumerate(blobs):
+            rest = [x for j, x in enumerate(blobs) if j != i]
+            own = [train_object(name, rest)] if rest else []
+            known = [o for o in own + others if o.in_class(b)]
+            unknown = [o for o in others if o.in_class(b)]
+            cases.append((name, b, polar_signature(b), known, unknown))
+    return cases
+
+
 def calibrate_paper_tolerance(
     objects: list[TrainedObject],
     blobs_by_name: dict[str, list[Blob]],
     verification: float = DEFAULT_VERIFICATION,
     tolerances: tuple[float, ...] = tuple(k / 50 for k in range(1, 31)),
     target_void: float = TARGET_VOID,
+    cases: list | None = None,
 ) -> tuple[float, dict[str, float]]:
     """The paper method's tolerance at the default percentage of verification: on the training
     instances, each against its own object trained without it (known) and against the other
     objects only (unknown); the tolerance with the most known right among those returning at
-    least ``target_void`` of the unknown void (else the one with the most void)."""
-    cases = []
-    for name, blobs in blobs_by_name.items():
-        sigs = [polar_signature(b) for b in blobs]
-        others = [o for o in objects if o.name != name]
-        for i, b in enumerate(blobs):
-            rest = [x for j, x in enumerate(blobs) if j != i]
-            own = [train_object(name, rest)] if rest else []
-            cases.append((name, b, sigs[i], own + others, others))
+    least ``target_void`` of the unknown void (else the one with the most void). ``cases``,
+    from :func:`paper_cases`, saves building them again for another verification."""
+    if cases is None:
+        cases = paper_cases(objects, blobs_by_name)
     results = []
     for tol in tolerances:
         right = sum(
