@@ -17,6 +17,7 @@ import numpy as np
 
 from . import signatures as S
 from .datasets import MPEG7_DIR
+from .parallel import map_tasks
 
 METHODS = ("paper", "improved", "correlation only", "matchShapes")
 
@@ -126,27 +127,28 @@ def loo_rates(blobs, paper_at_95=None) -> dict[str, dict[str, float]]:
 def held_out_splits(images, splits: int = 5, unknown: int = 10, last_train: int = 7):
     """Train on instances 1..``last_train`` of all but ``unknown`` classes (a seeded draw per
     split); recognize the known classes' other instances and every image of the unknown
-    classes. Per split and method: (known right, unknown void)."""
+    classes. Per split and method: (known right, unknown void). One Dask task per split
+    (:func:`iiir.parallel.map_tasks`)."""
+    tasks = [(images, split, unknown, last_train) for split in range(splits)]
+    return map_tasks(_held_out_split, tasks, desc="held-out splits")
+
+
+def _held_out_split(images, split: int, unknown: int, last_train: int):
     classes = sorted(images)
-    out = []
-    for split in range(splits):
-        rng = np.random.default_rng(split)
-        left_out = set(rng.choice(classes, unknown, replace=False))
-        train = {
-            c: [img for n, img in images[c] if n <= last_train]
-            for c in classes
-            if c not in left_out
-        }
-        known = [(c, img) for c in train for n, img in images[c] if n > last_train]
-        strangers = [img for c in left_out for _, img in images[c]]
-        model = S.train(train)
-        hu = S.MatchShapesRecognizer(
-            [c for c in train for _ in train[c]],
-            [S.blob_from_image(i) for c in train for i in train[c]],
-        )
-        hu.calibrate()
-        out.append(_rates(model, hu, known, strangers))
-    return out
+    rng = np.random.default_rng(split)
+    left_out = set(rng.choice(classes, unknown, replace=False))
+    train = {
+        c: [img for n, img in images[c] if n <= last_train] for c in classes if c not in left_out
+    }
+    known = [(c, img) for c in train for n, img in images[c] if n > last_train]
+    strangers = [img for c in left_out for _, img in images[c]]
+    model = S.train(train)
+    hu = S.MatchShapesRecognizer(
+        [c for c in train for _ in train[c]],
+        [S.blob_from_image(i) for c in train for i in train[c]],
+    )
+    hu.calibrate()
+    return _rates(model, hu, known, strangers)
 
 
 def _rates(model, hu, known, strangers) -> dict[str, tuple[float, float]]:

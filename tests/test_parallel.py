@@ -102,3 +102,16 @@ def test_calibration_and_normal_trials_on_a_cluster_equal_the_serial_ones(cluste
     for k in serial:
         np.testing.assert_array_equal(serial[k], spread[k])
     _same(normals, evaluation.normal_trials(plate, [20.0], [0, 1]))
+
+
+def test_held_out_signature_splits_on_a_cluster_equal_the_serial_ones(cluster, monkeypatch):
+    from iiir import signature_study as st
+
+    images = st.load_mpeg7(classes=st.FAST_CLASSES[:6])
+    monkeypatch.setenv("IIIR_SCHEDULER", "serial")
+    serial = st.held_out_splits(images, splits=2, unknown=2)
+    monkeypatch.setenv("IIIR_SCHEDULER", cluster.scheduler_address)
+    parallel.close()
+    spread = st.held_out_splits(images, splits=2, unknown=2)
+    assert spread == serial and len(serial) == 2
+    assert set(serial[0]) == {"paper", "improved", "matchShapes"}
