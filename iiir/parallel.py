@@ -21,9 +21,10 @@ processes, which run their numerical libraries on one thread each.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import logging
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
 from tqdm.auto import tqdm
@@ -45,23 +46,52 @@ def scheduler() -> str:
     return value
 
 
+def local_cluster():
+    """A ``LocalCluster`` sized to the machine: one single-threaded worker process per core,
+    on 127.0.0.1, no dashboard."""
+    from dask.distributed import LocalCluster
+
+    return LocalCluster(
+        n_workers=max(1, os.cpu_count() or 1),
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+
+
+@contextlib.contextmanager
+def shared_cluster() -> Iterator[str]:
+    """One local cluster for every process started inside the block (the main job's notebook
+    kernels), through ``IIIR_SCHEDULER``: each kernel's studies then skip starting a cluster
+    of their own. Where ``IIIR_SCHEDULER`` already names a cluster, or ``serial``, nothing
+    changes. Yields the scheduler in use."""
+    if scheduler() != "local":
+        yield scheduler()
+        return
+    before = os.environ.get(SCHEDULER_ENV)
+    with local_cluster() as cluster:
+        os.environ[SCHEDULER_ENV] = cluster.scheduler_address
+        try:
+            yield cluster.scheduler_address
+        finally:
+            if before is None:
+                os.environ.pop(SCHEDULER_ENV, None)
+            else:
+                os.environ[SCHEDULER_ENV] = before
+
+
 def client():
     """The Dask client of this process's studies (started on first use, then reused)."""
     global _client, _atexit_registered
     if _client is not None and _client.status == "running":
         return _client
-    from dask.distributed import Client, LocalCluster
+    from dask.distributed import Client
 
     where = scheduler()
     if where == "local":
-        cluster = LocalCluster(
-            n_workers=max(1, os.cpu_count() or 1),
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-        _client = Client(cluster)
+        _client = Client(local_cluster())
     else:
         _client = Client(where, timeout=30)
     if not _atexit_registered:
@@ -82,9 +112,6 @@ def close() -> None:
             cluster.close()
     finally:
         _client = None
-
-
-_atexit_registered = False
 
 
 def map_tasks(

@@ -3,7 +3,8 @@
 Each notebook records the numbers it reproduces with :func:`record` (a JSON
 file per notebook in the figures folder); :func:`write_summary` puts them
 side by side with the paper's values in one page. ``python -m iiir.report``
-does both; it is what the README's main command runs.
+does both; it is what the README's main command runs. The notebooks share one local Dask
+cluster (:func:`iiir.parallel.shared_cluster`) unless ``IIIR_SCHEDULER`` names another.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any
 
 from .config import REPO_ROOT, figures_dir
 from .io import atomic_write, write_json
+from .parallel import shared_cluster
 from .plots import markdown_table
 
 NOTEBOOKS_DIR = REPO_ROOT / "notebooks"
@@ -130,10 +132,11 @@ def main(argv: list[str] | None = None) -> int:
     for key, value in MALLOC_TUNING.items():
         os.environ.setdefault(key, value)
     paths = [Path(p) for p in args.notebooks] or sorted(NOTEBOOKS_DIR.glob("[0-9]*.ipynb"))
-    for path in paths:
-        print(f"running {path.name} ...", flush=True)
-        seconds = run_notebook(path.resolve())
-        print(f"  done in {seconds:.1f} s", flush=True)
+    with shared_cluster():  # one Dask cluster for every notebook's studies
+        for path in paths:
+            print(f"running {path.name} ...", flush=True)
+            seconds = run_notebook(path.resolve())
+            print(f"  done in {seconds:.1f} s", flush=True)
     summary = write_summary()
     print(f"wrote {summary}")
     return 0

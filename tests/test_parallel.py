@@ -115,3 +115,20 @@ def test_held_out_signature_splits_on_a_cluster_equal_the_serial_ones(cluster, m
     spread = st.held_out_splits(images, splits=2, unknown=2)
     assert spread == serial and len(serial) == 2
     assert set(serial[0]) == {"paper", "improved", "matchShapes"}
+
+
+def test_the_main_job_shares_one_cluster_through_the_environment(monkeypatch):
+    import os
+
+    monkeypatch.delenv("IIIR_SCHEDULER", raising=False)
+    with parallel.shared_cluster() as address:
+        assert address.startswith("tcp://127.0.0.1:")
+        assert os.environ["IIIR_SCHEDULER"] == address  # what the kernels inherit
+        parallel.close()
+        assert parallel.map_tasks(divmod, [(7, 2), (9, 4)], progress=False) == [(3, 1), (2, 1)]
+        assert parallel.client().scheduler.address == address
+        parallel.close()
+    assert "IIIR_SCHEDULER" not in os.environ
+    monkeypatch.setenv("IIIR_SCHEDULER", "serial")
+    with parallel.shared_cluster() as where:
+        assert where == "serial" and os.environ["IIIR_SCHEDULER"] == "serial"
