@@ -333,11 +333,12 @@ def solve_trajectory(
 def trajectory_closed_form(
     robot, targets: np.ndarray, q_prev: np.ndarray, max_joint_step: float
 ) -> IKResult | None:
-    """The whole trajectory from the closed form (all poses at once), on the branch
-    nearest ``q_prev`` at the first pose, unwrapped along the path, and a batched Newton
-    polish where a pose falls short of the tolerances. None (the numerical path takes
-    over) unless every pose is solved within the tolerances and the limits and no step
-    exceeds ``max_joint_step``."""
+    """The whole trajectory from the closed form: first the branch nearest ``q_prev`` at the
+    first pose, for all poses at once, unwrapped along the path; where that does not hold
+    (a pose out of reach or beyond a limit, or a step over ``max_joint_step``), the walk of
+    :func:`_track_branches`. A batched Newton polish where a pose falls short of the
+    tolerances. None (the numerical path takes over) when the first pose has no closed-form
+    solution."""
     solver = _CLOSED_FORM[robot.name]  # the targets are checked flange poses already
     first = _wrap(robot, solver(robot, targets[:1])[0], q_prev[None])  # all 8 branches
     with np.errstate(invalid="ignore"):
@@ -346,17 +347,52 @@ def trajectory_closed_form(
         return None
     branch = int(np.nanargmin(dist))
     q = solver(robot, targets, branch)[:, branch]  # that branch alone along the path
-    if not np.isfinite(q).all():
-        return None
-    q[0] = _wrap(robot, q[:1], q_prev[None])[0]
-    q = np.unwrap(q, axis=0)  # continuous through the +-pi seams
-    steps = np.abs(np.diff(np.vstack([q_prev, q]), axis=0)).max(axis=1)
-    if np.any(steps > max_joint_step):
-        return None
+    solved = np.zeros(len(q), bool)
+    if np.isfinite(q).all():
+        q[0] = _wrap(robot, q[:1], q_prev[None])[0]
+        q = np.unwrap(q, axis=0)  # continuous through the +-pi seams
+        steps = np.abs(np.diff(np.vstack([q_prev, q]), axis=0)).max(axis=1)
+        solved = (steps <= max_joint_step) & robot.within_limits(q)
+    if not solved.all():
+        q, solved = _track_branches(robot, solver(robot, targets), q_prev, max_joint_step)
     res = _result(robot, q, targets)
-    if not bool(res.success.all()):  # a Newton polish where the closed form falls short
-        res = _result(robot, _newton(robot, q, targets, 3), targets)
-    return res if bool(res.success.all()) else None
+    short = solved & ~res.success
+    if short.any():  # a Newton polish where the closed form falls short
+        q[short] = _newton(robot, q[short], targets[short], 3)
+        res = _result(robot, q, targets)
+    return IKResult(
+        q,
+        res.success & solved,
+        res.position_error_mm,
+        res.orientation_error_rad,
+        res.within_limits,
+    )
+
+
+def _track_branches(robot, sols: np.ndarray, q_prev: np.ndarray, max_joint_step: float):
+    """A walk along the path through all eight branches (N, 8, 6): each pose takes the
+    solution within the limits nearest the last accepted one (shifted by 2 pi toward it
+    where the limits allow), and is accepted when no joint moves more than
+    ``max_joint_step`` per pose since then; a pose with none stays unsolved (its joints
+    those of the last accepted pose). Returns (joints, solved)."""
+    n = len(sols)
+    q = np.empty((n, robot.dof))
+    solved = np.zeros(n, bool)
+    last_q, last = np.asarray(q_prev, float), -1
+    for i in range(n):
+        cand = sols[i][np.isfinite(sols[i]).all(axis=1)]
+        q[i] = last_q
+        if not len(cand):
+            continue
+        cand = _wrap(robot, cand, last_q[None])
+        cand = cand[robot.within_limits(cand)]
+        if not len(cand):
+            continue
+        step = np.abs(cand - last_q).max(axis=1)
+        k = int(np.argmin(step))
+        if step[k] <= max_joint_step * (i - last if last >= 0 else 1):
+            q[i], solved[i], last_q, last = cand[k], True, cand[k], i
+    return q, solved
 
 
 #: The arms :func:`closed_form` solves, by the name of their description.

@@ -175,6 +175,29 @@ def test_unreachable_poses_are_flagged_not_solved(irb):
     assert not irb.ik(far).success[0]
 
 
+@pytest.mark.parametrize("name", ["abb_irb2400", "ur5"])
+def test_a_path_that_leaves_the_reach_is_tracked_by_the_closed_form(name, monkeypatch):
+    """Poses out of reach are flagged and the path picks up again after them, all from the
+    closed form (the numerical solver is not called)."""
+    robot = Robot(name)
+    poses = _following(60) if name == "abb_irb2400" else _following(60, x0=-170.0)
+    if name == "ur5":
+        poses[:, 1, 3] -= 250.0  # the UR5 follows the part nearer its base
+        poses[:, 2, 3] += 55.0
+    poses[20:25, 0, 3] += 3000.0
+    q0 = robot.ik(poses[:1] @ robot.flange2camera).joints[0]
+
+    def no_numerical(*a, **k):
+        raise AssertionError("the numerical path was taken")
+
+    monkeypatch.setattr(iiir.ik, "_coarse_to_fine", no_numerical)
+    res = robot.ik_trajectory(poses, "camera", q_start=q0)
+    assert not res.success[20:25].any()
+    assert res.success[:20].all() and res.success[25:].all()
+    assert res.position_error_mm[res.success].max() < 1e-6
+    assert np.abs(np.diff(res.joints[25:], axis=0)).max() < 0.01  # one branch after the gap
+
+
 def test_poses_only_reachable_outside_the_limits_are_flagged(irb):
     rng = np.random.default_rng(5)
     q = rng.uniform(irb.lower, irb.upper, (200, 6))
