@@ -183,6 +183,14 @@ def _texture(size_mm: tuple[float, float], radius_mm: float, px_per_mm: float) -
 TEXTURE_PX_PER_MM = 20.0
 
 
+@functools.lru_cache(maxsize=4)
+def _ones(shape: tuple[int, int]) -> np.ndarray:
+    """The face's coverage texture (all ones), read-only."""
+    out = np.ones(shape, np.float32)
+    out.setflags(write=False)
+    return out
+
+
 def face_homography(
     camera: CameraModel, face: PlateFace, model2camera: np.ndarray, supersample: int
 ) -> np.ndarray:
@@ -230,7 +238,7 @@ def render(
     offsets = (np.arange(n_sub) + 0.5) / n_sub - 0.5 if n_sub > 1 else np.zeros(1)
     acc = np.zeros((h, w), np.float32)
     on_face = np.zeros((h, w), np.float32)
-    ones = np.ones_like(tex)
+    ones = _ones(tex.shape)
     for dt in offsets * camera.exposure_s:
         H = shift @ face_homography(camera, face, model2camera_at(t + dt), s)
         big = cv2.warpPerspective(

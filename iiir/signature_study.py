@@ -88,14 +88,17 @@ def table1(images, name: str, poses: int = 8, seed: int = 0):
 def paper_roc(blobs, verifications=(50.0, 75.0, 95.0, 100.0)):
     """Per percentage of verification, the paper method's leave-one-out curve over the
     tolerance: rows (tolerance, known recognized, unknown void); and the calibrated
-    tolerance at each."""
+    tolerance at each. One Dask task per percentage (:func:`iiir.parallel.map_tasks`)."""
     objects = [S.train_object(c, b) for c, b in blobs.items()]
     cases = S.paper_cases(objects, blobs)  # the same leave-one-out cases at every verification
-    out = {}
-    for v in verifications:
-        tol, cal = S.calibrate_paper_tolerance(objects, blobs, verification=v, cases=cases)
-        out[v] = {"tolerance": tol, **cal}
-    return out
+    tasks = [(objects, blobs, float(v), cases) for v in verifications]
+    out = map_tasks(_paper_calibration, tasks, desc="paper ROC")
+    return dict(zip(verifications, out, strict=True))
+
+
+def _paper_calibration(objects, blobs, verification: float, cases) -> dict:
+    tol, cal = S.calibrate_paper_tolerance(objects, blobs, verification=verification, cases=cases)
+    return {"tolerance": tol, **cal}
 
 
 def loo_rates(blobs, paper_at_95=None) -> dict[str, dict[str, float]]:

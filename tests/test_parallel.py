@@ -104,17 +104,20 @@ def test_calibration_and_normal_trials_on_a_cluster_equal_the_serial_ones(cluste
     _same(normals, evaluation.normal_trials(plate, [20.0], [0, 1]))
 
 
-def test_held_out_signature_splits_on_a_cluster_equal_the_serial_ones(cluster, monkeypatch):
+def test_signature_studies_on_a_cluster_equal_the_serial_ones(cluster, monkeypatch):
     from iiir import signature_study as st
+    from iiir import signatures as S
 
     images = st.load_mpeg7(classes=st.FAST_CLASSES[:6])
+    blobs = {c: [S.blob_from_image(img) for _, img in v] for c, v in images.items()}
     monkeypatch.setenv("IIIR_SCHEDULER", "serial")
-    serial = st.held_out_splits(images, splits=2, unknown=2)
+    serial = st.held_out_splits(images, splits=2, unknown=2), st.paper_roc(blobs, (75.0, 95.0))
     monkeypatch.setenv("IIIR_SCHEDULER", cluster.scheduler_address)
     parallel.close()
-    spread = st.held_out_splits(images, splits=2, unknown=2)
-    assert spread == serial and len(serial) == 2
-    assert set(serial[0]) == {"paper", "improved", "matchShapes"}
+    spread = st.held_out_splits(images, splits=2, unknown=2), st.paper_roc(blobs, (75.0, 95.0))
+    assert spread == serial and len(serial[0]) == 2
+    assert set(serial[0][0]) == {"paper", "improved", "matchShapes"}
+    assert list(serial[1]) == [75.0, 95.0] and "tolerance" in serial[1][95.0]
 
 
 def test_the_main_job_shares_one_cluster_through_the_environment(monkeypatch):
