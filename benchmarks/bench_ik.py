@@ -19,7 +19,9 @@ previous pose's solution (warm along the path, the same start for the first), wh
 installed (``pip install -e '.[bench]' -c constraints.txt``). Prints the median times,
 success rates and worst residuals and the time per pose; the last lines are
 ``speedup_<arm>: X`` per arm and ``speedup: X``, the smaller of the two (seeded baseline
-median over iiir median).
+median over iiir median). Before them, per arm, the robot's own following window
+(``iiir.timing.robot_window``) with the closed form tracked through its branches against the
+numerical solver alone: ``window_speedup_<arm>``.
 
 Usage: python benchmarks/bench_ik.py [--repeats N]
 """
@@ -35,10 +37,12 @@ import numpy as np
 import pytorch_kinematics as pk
 import torch
 
+from iiir import ik
 from iiir.frames import normal_from_angles
 from iiir.ik import pose_errors, torch_threads
 from iiir.robot import ROBOTS_DIR, Robot
 from iiir.targeting import camera_pose
+from iiir.timing import robot_window
 
 #: Where each arm follows the plate: the target's start (mm, in R).
 STARTS = {"abb_irb2400": (-300.0, 650.0, 45.0), "ur5": (-170.0, 400.0, 100.0)}
@@ -165,11 +169,41 @@ def measure(name: str, repeats: int) -> dict:
     return {"seeded": med_s / med_i, "random": med_b / med_i}
 
 
+def window(repeats: int) -> None:
+    """The robot's own following window of the first pose of each arm's trajectory
+    (``iiir.timing.robot_window``: 241 samples over 120 s, solved both ways from three
+    seeds), with the closed form tracked through its branches against the numerical
+    solver alone (the closed forms switched off)."""
+    for name in STARTS:
+        robot = Robot(name)
+        cam0 = trajectory(name, n=1)[0]
+        times, windows = {}, {}
+        for label, forms in (("closed form", ik.CLOSED_FORMS), ("numerical", ())):
+            saved, ik.CLOSED_FORMS = ik.CLOSED_FORMS, forms
+            try:
+                ts = []
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    windows[label] = robot_window(robot, cam0, 33.8)
+                    ts.append(time.perf_counter() - t0)
+            finally:
+                ik.CLOSED_FORMS = saved
+            times[label] = np.median(ts)
+        a, b = windows["closed form"], windows["numerical"]
+        print(
+            f"{name} robot window: closed form {times['closed form'] * 1e3:.0f} ms, numerical "
+            f"{times['numerical'] * 1e3:.0f} ms (window {a.t1:.1f}-{a.t2:.1f} s against "
+            f"{b.t1:.1f}-{b.t2:.1f} s); window_speedup_{name}: "
+            f"{times['numerical'] / times['closed form']:.1f}"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     ratios = {name: measure(name, args.repeats) for name in STARTS}
+    window(args.repeats)
     for name, r in ratios.items():
         print(f"speedup_random_retries_{name}: {r['random']:.1f}")
     for name, r in ratios.items():

@@ -21,7 +21,7 @@ from __future__ import annotations
 import contextlib
 import functools
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -266,7 +266,9 @@ def solve_trajectory(
     """IK for a whole trajectory in one call, on one configuration branch.
 
     The first pose is solved from ``q_start`` (or by a multi-start solve
-    that prefers the arm's mid-range). The path is then solved coarse to
+    that prefers the arm's mid-range). An arm with a closed form
+    (:data:`CLOSED_FORMS`) is then solved by :func:`trajectory_closed_form`.
+    Otherwise (or when the first pose has no closed-form solution) the path is solved coarse to
     fine: every 16th pose first (recursively; the coarsest handful from
     the first pose's solution, in sequence where one lands on another
     branch than its predecessor), then all poses at
@@ -283,7 +285,7 @@ def solve_trajectory(
         q_prev = solve(robot, targets[:1]).joints[0]
     else:
         q_prev = np.asarray(q_start, dtype=float).reshape(robot.dof)
-    if has_closed_form(robot):  # a spherical wrist: the closed form, tracked
+    if has_closed_form(robot):  # the closed form, tracked along the path
         fast = trajectory_closed_form(robot, targets, q_prev, max_joint_step)
         if fast is not None:
             return fast
@@ -321,13 +323,7 @@ def solve_trajectory(
         i += 1
     final = _result(robot, q, targets)
     # a pose left on another branch is not a solution of this trajectory
-    return IKResult(
-        q,
-        final.success & solved,
-        final.position_error_mm,
-        final.orientation_error_rad,
-        final.within_limits,
-    )
+    return replace(final, success=final.success & solved)
 
 
 def trajectory_closed_form(
@@ -360,13 +356,7 @@ def trajectory_closed_form(
     if short.any():  # a Newton polish where the closed form falls short
         q[short] = _newton(robot, q[short], targets[short], 3)
         res = _result(robot, q, targets)
-    return IKResult(
-        q,
-        res.success & solved,
-        res.position_error_mm,
-        res.orientation_error_rad,
-        res.within_limits,
-    )
+    return replace(res, success=res.success & solved)  # a pose off the walk is not solved
 
 
 def _track_branches(robot, sols: np.ndarray, q_prev: np.ndarray, max_joint_step: float):

@@ -374,7 +374,7 @@ class InspectionRun:
         summary = read_json(folder / "summary.json")
         if not isinstance(summary, dict) or "status" not in summary or "method" not in summary:
             raise ValueError(f"{folder}: summary.json is not an inspection run's")
-        data = np.zeros((0, 8))
+        data = np.zeros((0, len(IMAGES_CSV_HEADER)))
         if (folder / "images.csv").is_file():
             data = np.loadtxt(folder / "images.csv", delimiter=",", skiprows=1, ndmin=2)
             data = data.reshape(-1, len(IMAGES_CSV_HEADER))
@@ -385,15 +385,8 @@ class InspectionRun:
                 raise ValueError(f"{folder}: image_{k:03d}.png is missing or unreadable")
             images.append(img)
         centres = data[:, 2:4]
-        delay = None
-        if (d := summary.get("loop_delay_identified_s")) is not None:
-            delay = LoopDelay(
-                d["dead_time"],
-                d["lag"],
-                d.get("gain", float("nan")),
-                d["fit_rms_mm"],
-                int(d.get("frames", 0)),
-            )
+        d = summary.get("loop_delay_identified_s")
+        delay = LoopDelay.from_dict(d) if d is not None else None
         return cls(
             method=summary["method"],
             status=summary["status"],
@@ -524,14 +517,7 @@ def _finished(method, extra, plan, seen: dict, meter: MarkMeter, delay) -> Inspe
         }
     )
     if delay is not None:
-        summary["loop_delay_identified_s"] = {
-            "dead_time": delay.dead_time_s,
-            "lag": delay.lag_s,
-            "total": delay.total_s,
-            "fit_rms_mm": delay.rms_mm,
-            "gain": delay.gain,
-            "frames": delay.frames,
-        }
+        summary["loop_delay_identified_s"] = delay.to_dict()
     return InspectionRun(
         method=method,
         status="ok",

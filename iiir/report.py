@@ -112,9 +112,9 @@ def run_notebook(path: Path, timeout: int = 3600) -> float:
 
 
 #: glibc's allocator kept from returning and re-faulting memory on every large temporary
-#: array (images, point clouds, Jacobians): the kernels and their Dask workers inherit it.
-#: On this 2-core machine it cut the main job's page faults from 185 million to 3.2 million
-#: and its system time from 248 s to 36 s (environment.md).
+#: array (images, point clouds, Jacobians). The kernels inherit all three; the Dask workers
+#: inherit the first and the last (Dask's nanny sets its own trim threshold for them).
+#: What it did to the main job on this machine is in environment.md.
 MALLOC_TUNING = {
     "MALLOC_MMAP_THRESHOLD_": str(32 * 2**20),
     "MALLOC_TRIM_THRESHOLD_": str(2**30),

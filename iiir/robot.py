@@ -27,7 +27,7 @@ import yaml
 
 from . import ik as _ik
 from .frames import check_transform, invert_transform, make_transform
-from .ik import M_TO_MM, IKResult, single_threaded
+from .ik import M_TO_MM, single_threaded
 
 ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
 ROBOTS = ("abb_irb2400", "ur5")
@@ -111,32 +111,17 @@ class Robot:
 
     # ----------------------------------------------------------------- IK (iiir.ik)
 
-    def ik(
-        self, poses, frame: str = "flange", q0=None, restarts: int = 16, seed: int = 0
-    ) -> IKResult:
-        """IK of independent poses (:func:`iiir.ik.solve`)."""
-        return _ik.solve(self, poses, frame, q0, restarts, seed)
-
-    def ik_trajectory(
-        self,
-        poses,
-        frame: str = "flange",
-        q_start=None,
-        max_joint_step: float = 0.25,
-        max_gap: int = 5,
-    ) -> IKResult:
-        """IK of a following trajectory on one branch (:func:`iiir.ik.solve_trajectory`)."""
-        return _ik.solve_trajectory(self, poses, frame, q_start, max_joint_step, max_gap)
+    #: IK of independent poses (:func:`iiir.ik.solve`)
+    ik = _ik.solve
+    #: IK of a following trajectory on one branch (:func:`iiir.ik.solve_trajectory`)
+    ik_trajectory = _ik.solve_trajectory
+    #: All eight analytic branches (N, 8, 6), NaN where one has none (:func:`iiir.ik.closed_form`)
+    ik_closed_form = _ik.closed_form
 
     @property
     def has_closed_form(self) -> bool:
         """Whether :meth:`ik_closed_form` solves this arm (:data:`iiir.ik.CLOSED_FORMS`)."""
         return _ik.has_closed_form(self)
-
-    def ik_closed_form(self, poses, frame: str = "flange") -> np.ndarray:
-        """All eight analytic branches (N, 8, 6), NaN where one has none
-        (:func:`iiir.ik.closed_form`)."""
-        return _ik.closed_form(self, poses, frame)
 
     # ----------------------------------------------------------------- motion limits
 

@@ -53,6 +53,21 @@ class LoopDelay:
     def total_s(self) -> float:
         return self.dead_time_s + self.lag_s
 
+    def to_dict(self) -> dict[str, float]:
+        """The form of a run's ``summary.json`` (``loop_delay_identified_s``)."""
+        return {
+            "dead_time": self.dead_time_s,
+            "lag": self.lag_s,
+            "total": self.total_s,
+            "fit_rms_mm": self.rms_mm,
+            "gain": self.gain,
+            "frames": self.frames,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> LoopDelay:
+        return cls(d["dead_time"], d["lag"], d["gain"], d["fit_rms_mm"], int(d["frames"]))
+
 
 def step_response(tau: np.ndarray, lag_s: float) -> np.ndarray:
     """s(tau): the first-order lag's response to a unit step at tau = 0."""
