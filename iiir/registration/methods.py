@@ -41,7 +41,7 @@ from .native import quiet_open3d
 from .result import RegistrationResult
 from .scanstats import ESTIMATED, ScanStats, estimate_viewpoint, scan_spacing, scan_stats
 from .search import align_batch, belt_hypotheses, global_hypotheses
-from .steps import auto_voxel, clean_scan, fgr, paper_pipeline, refine_icp, subsample, to_cloud
+from .steps import auto_voxel, clean_scan, fgr, paper_pipeline, refine_icp
 from .surface import refine_surface
 from .symmetry import Symmetries, canonical, model_symmetries
 from .verify import (
@@ -52,6 +52,7 @@ from .verify import (
     merge,
     pose_distance,
     pose_std,
+    symmetric_distance,
 )
 
 #: The belt prior's tolerances: a pose rests on the belt when its lowest point is within
@@ -101,10 +102,6 @@ class Proposal:
     contenders: int = 3  # hypotheses refined finely however the screen ranks them
     turns: bool = False  # also try the principal turns of the screen's best
     viewpoint: np.ndarray | None = None  # the viewpoint the method settled on, if it chose one
-
-
-def _sparse(pr: Problem, n: int = 400) -> np.ndarray:
-    return subsample(np.asarray(to_cloud(pr.scan).voxel_down_sample(pr.voxel).points), n)
 
 
 def principal_turns(model: Model, angles=(90.0, 180.0, 270.0, -20.0, -10.0, 10.0, 20.0)):
@@ -190,19 +187,30 @@ def default_method(belt2scanner: np.ndarray | None) -> str:
     return "prior" if belt2scanner is not None else "general"
 
 
-def refine(pr: Problem, T: np.ndarray) -> np.ndarray:
-    """The fine stage: the exact-surface refinement for mesh models, fine ICP otherwise."""
+def refine(pr: Problem, T: np.ndarray, go_on=None) -> np.ndarray:
+    """The fine stage: the exact-surface refinement for mesh models, fine ICP otherwise.
+    ``go_on`` (mesh models) may stop it after its first surface fit
+    (:func:`~iiir.registration.surface.refine_surface`)."""
     if pr.model.mesh is None:
         return refine_icp(pr.model, pr.scan, T, pr.voxel, (0.5, 0.25), 30)
-    return refine_surface(pr.model, pr.scan, T, pr.viewpoint)[0]
+    return refine_surface(pr.model, pr.scan, T, pr.viewpoint, go_on=go_on)[0]
 
 
-def _coarse(pr: Problem, T: np.ndarray, sparse: np.ndarray) -> np.ndarray:
-    if pr.model.mesh is not None:
-        return refine_surface(pr.model, sparse, T, pr.viewpoint, 5, outline=False, max_points=800)[
-            0
-        ]
-    return refine_icp(pr.model, sparse, T, pr.voxel, (1.0,), 15)
+def refine_distinct(pr: Problem, poses: list[np.ndarray], sym: Symmetries) -> list[np.ndarray]:
+    """The poses refined finely, in order, leaving out any that reaches a pose already refined
+    (within ``DISTINCT_POSE_SHARE``, up to the model's symmetries): grading would merge it
+    with that one. A mesh model's refinement stops such a pose after its first surface fit."""
+    same = DISTINCT_POSE_SHARE * pr.model.scale_mm
+    done: list[np.ndarray] = []
+
+    def new(T: np.ndarray) -> bool:
+        return all(symmetric_distance(pr.model, T, D, sym) > same for D in done)
+
+    for T in poses:
+        fine = refine(pr, T, go_on=new)
+        if new(fine):
+            done.append(fine)
+    return done
 
 
 def settle(
@@ -226,15 +234,14 @@ def settle(
         more = _turned(pr, ranked[0].model2scanner)
         ranked, _ = screen.candidates(hypotheses + more, full=False)
     # one contender per distinct answer (poses equal up to the model's symmetries are one)
-    ranked = merge(
-        pr.model, ranked, model_symmetries(pr.model), DISTINCT_POSE_SHARE * pr.model.scale_mm
-    )
+    sym = model_symmetries(pr.model)
+    ranked = merge(pr.model, ranked, sym, DISTINCT_POSE_SHARE * pr.model.scale_mm)
     close = [
         c.model2scanner
         for i, c in enumerate(ranked)
         if i < contenders or c.evidence < 3 * MIN_EVIDENCE
     ][: max(contenders, 4)]
-    fine = [refine(pr, T) for T in close]
+    fine = refine_distinct(pr, close, sym)
     scorer = pr.scorer()
     cands, sigma = scorer.candidates(fine + ([] if own is None else [own]))
     return cands, sigma, scorer

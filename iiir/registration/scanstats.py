@@ -136,16 +136,16 @@ def _plane_scatter(pts, tree, q, step, k=40):
     nbr = sub[nn]
     mean = nbr.mean(axis=1)
     rel = nbr - mean[:, None]
-    C = np.einsum("nki,nkj->nij", rel, rel) / k
+    C = np.swapaxes(rel, 1, 2) @ rel / k
     frame = np.linalg.eigh(C)[1]  # columns: the normal (least scatter), then the plane's axes
-    local = np.einsum("nki,nij->nkj", rel, frame)
-    own = np.einsum("ni,nij->nj", q - mean, frame)
+    local = rel @ frame
+    own = ((q - mean)[:, None] @ frame)[:, 0]
     if k >= 12:
         w, v, u = local[..., 0], local[..., 1], local[..., 2]
         A = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1)
-        AtA = np.einsum("nki,nkj->nij", A, A) + 1e-9 * np.eye(6)
-        coef = np.linalg.solve(AtA, np.einsum("nki,nk->ni", A, w)[..., None])[..., 0]
-        res = w - np.einsum("nki,ni->nk", A, coef)
+        At = np.swapaxes(A, 1, 2)
+        coef = np.linalg.solve(At @ A + 1e-9 * np.eye(6), At @ w[..., None])[..., 0]
+        res = w - (A @ coef[..., None])[..., 0]
         dof = k - 6
         std = np.sqrt(np.sum(res**2, axis=1) / dof)
         uo, vo = own[:, 2], own[:, 1]

@@ -39,6 +39,9 @@ N_VIEWS, N_ROLLS = 150, 30
 VIEW_INCIDENCE_DEG = 75.0
 #: Scan points and visible model samples per hypothesis in the sweep.
 SWEEP_SCAN_POINTS, SWEEP_MODEL_POINTS = 100, 50
+#: The sweep first screens every hypothesis on this many of those scan and model points and
+#: scores only this best share of them on all.
+SCREEN_POINTS, SCREEN_KEEP = (30, 15), 0.1
 #: Hypotheses aligned by the batched Gauss-Newton after the sweep.
 ALIGN_BATCH = 48
 #: How far the model's distance grid reaches beyond the model (voxels), and the gates of
@@ -114,22 +117,23 @@ class DistanceGrid:
         return self._pack  # type: ignore[attr-defined]
 
     def value_and_gradient(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Trilinear distances and gradients (one gather of the eight corners for both)."""
+        """Trilinear distances and gradients (one gather of the eight corners for both, in
+        the grid's single precision)."""
         shape = np.array(self.D.shape)
         q = ((p.reshape(-1, 3) - self.lo) / self.res).clip(0, shape - 1.000001)
-        i0 = np.floor(q).astype(np.int64)
-        f = q - i0
+        i0 = q.astype(np.int64)  # floor: q is not negative
+        f = (q - i0).astype(np.float32)
         pack = self._packed()
-        out = np.zeros((len(q), 4))
         strides = np.array([shape[1] * shape[2], shape[2], 1])
         base = i0 @ strides
-        for dx in (0, 1):
-            wx = f[:, 0] if dx else 1 - f[:, 0]
-            for dy in (0, 1):
-                wy = wx * (f[:, 1] if dy else 1 - f[:, 1])
-                for dz in (0, 1):
-                    w = wy * (f[:, 2] if dz else 1 - f[:, 2])
-                    out += w[:, None] * pack[base + dx * strides[0] + dy * strides[1] + dz]
+        out = np.zeros((len(q), 4), np.float32)
+        for dx, wx in ((0, 1 - f[:, 0]), (1, f[:, 0])):
+            for dy, wy in ((0, 1 - f[:, 1]), (1, f[:, 1])):
+                wxy = wx * wy
+                for dz, wz in ((0, 1 - f[:, 2]), (1, f[:, 2])):
+                    corner = base + (dx * strides[0] + dy * strides[1] + dz)
+                    out += (wxy * wz)[:, None] * pack[corner]
+        out = out.astype(float)
         return out[:, 0].reshape(p.shape[:-1]), out[:, 1:].reshape(p.shape)
 
 
@@ -232,7 +236,8 @@ def sweep_views(
     seed: int = 0,
     sgrid: DistanceGrid | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Score every (view, roll) hypothesis; returns their rotations, translations and costs.
+    """Score every (view, roll) hypothesis; returns their rotations, translations and costs
+    (infinite for those the screen left out).
 
     ``view_axis`` is the unit direction from the scan's centre toward the
     scanner, in the scan frame.
@@ -251,8 +256,13 @@ def sweep_views(
         [_take(v.samples, SWEEP_MODEL_POINTS, seed + k, True) for k, v in enumerate(views)]
     )
     M = np.broadcast_to(M[:, None], (len(views), N_ROLLS, *M.shape[1:]))
-    R, t = R.reshape(-1, 3, 3), t.reshape(-1, 3)
-    cost = _two_way_cost(R, t, S, M.reshape(-1, *M.shape[2:]), mgrid, sgrid, 2.0 * voxel)
+    R, t, M = R.reshape(-1, 3, 3), t.reshape(-1, 3), M.reshape(-1, *M.shape[2:])
+    # a screen on a few of the points first; the best share is scored on all of them
+    n_scan, n_model = SCREEN_POINTS
+    screen = _two_way_cost(R, t, S[:n_scan], M[:, :n_model], mgrid, sgrid, 2.0 * voxel)
+    keep = np.argsort(screen, kind="stable")[: max(ALIGN_BATCH, int(SCREEN_KEEP * len(R)))]
+    cost = np.full(len(R), np.inf)
+    cost[keep] = _two_way_cost(R[keep], t[keep], S, M[keep], mgrid, sgrid, 2.0 * voxel)
     return R, t, cost
 
 

@@ -9,6 +9,8 @@ ray minus the depth at which that ray meets the posed mesh (Open3D's
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import open3d as o3d
 from scipy.spatial.transform import Rotation
@@ -26,6 +28,8 @@ WEAK_EIGEN = 0.02
 #: The surface fit has converged when a step moves the model by less than this share of the
 #: noise std (its own estimate): far below what the noise lets the pose be known to.
 CONVERGED_SHARE = 0.005
+#: The first fit, which the outline or the final fit takes over, stops at this share.
+LOOSE_SHARE = 0.05
 
 
 class SurfaceObjective:
@@ -41,10 +45,17 @@ class SurfaceObjective:
         ray = scan_points - viewpoint
         self.t_obs = np.linalg.norm(ray, axis=1)
         self.dirs = ray / self.t_obs[:, None]
+        self._last: tuple[bytes, tuple] | None = None
 
     def linearise(self, T: np.ndarray):
         """(H, g, sigma) at pose T: the normal matrix and gradient over (w [rad], v [mm]),
-        and the noise std estimated robustly from the ray residuals."""
+        and the noise std estimated robustly from the ray residuals (the last pose's kept)."""
+        key = np.asarray(T, dtype=float).tobytes()
+        if self._last is None or self._last[0] != key:
+            self._last = (key, self._linearise(T))
+        return self._last[1]
+
+    def _linearise(self, T: np.ndarray):
         model, R = self.model, T[:3, :3]
         centre = apply_transform(T, model.centroid[None])[0]
         view_in_model = apply_transform(invert_transform(T), self.viewpoint[None])[0]
@@ -126,6 +137,7 @@ def refine_surface(
     outline: bool = True,
     max_points: int = 3000,
     seed: int = 0,
+    go_on: Callable[[np.ndarray], bool] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Refine a pose against the model's exact surface (ray residuals) and, where that leaves
     the pose free, its outline.
@@ -144,6 +156,11 @@ def refine_surface(
     repeated. The scan is a random subset of ``max_points`` (no averaging
     across edges).
 
+    The first surface fit stops at ``LOOSE_SHARE`` of the noise (the outline
+    or the final fit goes on from there). ``go_on``, when given, is asked with
+    that first fit's pose whether to go on: a caller refining several
+    hypotheses stops one that has reached a pose it already has.
+
     Returns (model2scanner, H): the refined pose and the 6x6 information
     matrix of the surface fit there (inverse covariance of the rotation
     vector [rad] about the model's centroid and the centroid's translation
@@ -152,20 +169,22 @@ def refine_surface(
     scan_points = subsample(scan_points, max_points, seed)
     objective = SurfaceObjective(model, scan_points, viewpoint)
 
-    def surface_fit(T):
+    def surface_fit(T, share):
         for _ in range(iterations):
             H, g, sigma = objective.linearise(T)
             xi = _solve(H, g, model.scale_mm)
             T = _apply(xi, T, model.centroid)
             moved = np.linalg.norm(xi[:3]) * model.scale_mm / 2 + np.linalg.norm(xi[3:])
-            if moved < CONVERGED_SHARE * sigma:
+            if moved < share * sigma:
                 break  # the model moved by a negligible share of the noise
         return T
 
-    T = surface_fit(np.array(model2scanner, dtype=float))
+    T = surface_fit(np.array(model2scanner, dtype=float), LOOSE_SHARE)
     H, _, sigma = objective.linearise(T)
+    if go_on is not None and not go_on(T):
+        return T, H
     if outline and objective.weak_directions(H):
         T = _outline_icp(model, scan_points, T, viewpoint, 3.0 * sigma + 2.0 * model.spacing_mm)
-        T = surface_fit(T)
-        H, _, _ = objective.linearise(T)
+    T = surface_fit(T, CONVERGED_SHARE)
+    H, _, _ = objective.linearise(T)
     return T, H
