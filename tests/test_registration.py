@@ -18,6 +18,7 @@ from iiir.registration import (
     estimate_viewpoint,
     model_symmetries,
     pose_errors,
+    refine_surface,
     register,
     scan_stats,
 )
@@ -69,6 +70,34 @@ def test_plate_pose_is_recovered_within_its_statistical_bound(models, seed):
     assert res.pose_std.outline_held_directions == 0
     # the predicted std is of the size of the errors the Monte Carlo sees
     assert 0.05 < res.pose_std.translation_mm < 0.5
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_outline_fixes_what_a_flat_top_leaves_free(models, seed):
+    """A box's top face alone, seen from above: the surfaces fix height and tilt, only the
+    outline fixes x, y and yaw. From a start 2.5 mm and 1 deg off in those, the refinement
+    comes back to within the top's sampling (1 mm samples along its edges); without the
+    outline the surfaces leave the start's offset where it was."""
+    model = _model(models, "box")
+    top = model.points[model.normals[:, 2] > 0.99]
+    rng = np.random.default_rng(seed)
+    turn = Rotation.from_euler("xyz", [180, 0, rng.uniform(0, 360)], degrees=True)
+    truth = make_transform(turn.as_matrix(), rng.uniform(-50, 50, 3) + [0, 0, 600])
+    scan = apply_transform(truth, top + rng.normal(0, 0.1, top.shape) * [0, 0, 1])
+    view = apply_transform(truth, (model.centroid + [0, 0, 800.0])[None])
+    yaw = make_transform(Rotation.from_euler("z", 1.0, degrees=True).as_matrix(), [0, 0, 0])
+    start = truth @ make_transform(np.eye(3), [2.0, -1.5, 0.0]) @ yaw
+
+    def offset(outline):
+        d = np.linalg.inv(truth) @ refine_surface(model, scan, start, view, outline=outline)[0]
+        turned = np.degrees(Rotation.from_matrix(d[:3, :3]).magnitude())
+        assert abs(d[2, 3]) < 0.05  # the surfaces fix the height either way
+        return np.linalg.norm(d[:2, 3]), turned
+
+    shift, turned = offset(outline=True)
+    assert shift < 0.3 and turned < 0.4, (shift, turned)
+    shift, turned = offset(outline=False)
+    assert shift > 2.0 and turned > 0.9, (shift, turned)
 
 
 @pytest.mark.parametrize("method", ["prior", "general"])

@@ -61,6 +61,9 @@ BELT_HEIGHT_SHARE, BELT_TILT_TOL_DEG = 0.03, 3.0
 #: Poses whose model points differ by less than this share of the model's size (RMS) are
 #: the same pose.
 DISTINCT_POSE_SHARE = 0.04
+#: Contenders are refined on this many scan points; the best is then finished on all that
+#: the refinement takes (``refine_surface``'s ``max_points``).
+CONTENDER_POINTS = 1500
 #: A method's own pose counts as its refinement's only within this share of the model's
 #: size; farther, a clearly better refinement grades it ``failed`` (right basin, imprecise).
 SAME_POSE_SHARE = 0.007
@@ -187,13 +190,13 @@ def default_method(belt2scanner: np.ndarray | None) -> str:
     return "prior" if belt2scanner is not None else "general"
 
 
-def refine(pr: Problem, T: np.ndarray, go_on=None) -> np.ndarray:
+def refine(pr: Problem, T: np.ndarray, go_on=None, max_points: int = 3000) -> np.ndarray:
     """The fine stage: the exact-surface refinement for mesh models, fine ICP otherwise.
-    ``go_on`` (mesh models) may stop it after its first surface fit
-    (:func:`~iiir.registration.surface.refine_surface`)."""
+    ``go_on`` (mesh models) may stop it after its first surface fit, on ``max_points`` of the
+    scan (:func:`~iiir.registration.surface.refine_surface`)."""
     if pr.model.mesh is None:
         return refine_icp(pr.model, pr.scan, T, pr.voxel, (0.5, 0.25), 30)
-    return refine_surface(pr.model, pr.scan, T, pr.viewpoint, go_on=go_on)[0]
+    return refine_surface(pr.model, pr.scan, T, pr.viewpoint, go_on=go_on, max_points=max_points)[0]
 
 
 def refine_distinct(pr: Problem, poses: list[np.ndarray], sym: Symmetries) -> list[np.ndarray]:
@@ -207,7 +210,7 @@ def refine_distinct(pr: Problem, poses: list[np.ndarray], sym: Symmetries) -> li
         return all(symmetric_distance(pr.model, T, D, sym) > same for D in done)
 
     for T in poses:
-        fine = refine(pr, T, go_on=new)
+        fine = refine(pr, T, go_on=new, max_points=CONTENDER_POINTS)
         if new(fine):
             done.append(fine)
     return done
@@ -243,6 +246,12 @@ def settle(
     ][: max(contenders, 4)]
     fine = refine_distinct(pr, close, sym)
     scorer = pr.scorer()
+    if pr.model.mesh is not None and fine:
+        # the contenders were refined on part of the scan, enough to rank them; the best is
+        # finished on all of the refinement's points (its outline is kept)
+        best = scorer.candidates(fine, full=False)[0][0].model2scanner
+        done = refine_surface(pr.model, pr.scan, best, pr.viewpoint, outline=False)[0]
+        fine = [done if T is best else T for T in fine]
     cands, sigma = scorer.candidates(fine + ([] if own is None else [own]))
     return cands, sigma, scorer
 

@@ -130,9 +130,18 @@ class Model:
 
 def voxel_indices(points: np.ndarray, voxel: float) -> np.ndarray:
     """Indices of one point per occupied voxel (the first in each)."""
-    keys = np.floor(points / voxel).astype(np.int64)
-    _, idx = np.unique(keys, axis=0, return_index=True)
+    _, idx = np.unique(cell_keys(np.floor(points / voxel).astype(np.int64)), return_index=True)
     return np.sort(idx)
+
+
+def cell_keys(cells: np.ndarray) -> np.ndarray:
+    """One integer per row of integer cell coordinates (N, D), equal exactly where the rows
+    are: a flat index that :func:`numpy.unique` sorts many times faster than rows."""
+    rel = cells - cells.min(axis=0)
+    dims = rel.max(axis=0) + 1
+    if np.prod(dims.astype(float)) >= 2.0**62:  # too wide to flatten: rows as they are
+        return np.unique(rel, axis=0, return_inverse=True)[1].ravel()
+    return np.ravel_multi_index(tuple(rel.T), tuple(dims))
 
 
 def load_model(path_or_name: str | Path, spacing_mm: float | None = None) -> Model:

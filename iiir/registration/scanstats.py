@@ -20,6 +20,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
+from .model import cell_keys
+
 #: Neighbours of the local plane fits.
 K_LOCAL = 12
 #: A point is off its local surface beyond this many noise stds.
@@ -192,8 +194,7 @@ def depth_conflicts(points: np.ndarray, viewpoint: np.ndarray, spacing: float) -
         return 1.0  # the scan surrounds the point: not a viewpoint
     cell = 2.0 * spacing / float(np.median(depth))
     key = np.floor(np.stack([(u @ a) / front, (u @ b) / front], axis=1) / cell).astype(np.int64)
-    _, inverse = np.unique(key, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
+    _, inverse = np.unique(cell_keys(key), return_inverse=True)
     lo = np.full(inverse.max() + 1, np.inf)
     hi = np.full(inverse.max() + 1, -np.inf)
     np.minimum.at(lo, inverse, depth)

@@ -17,10 +17,8 @@ from scipy.spatial.transform import Rotation
 
 from ..frames import apply_transform, invert_transform, make_transform
 from .model import Model
-from .steps import subsample, to_cloud, views_array
-from .visibility import MAX_INCIDENCE_DEG, visible_samples
-
-reg = o3d.pipelines.registration
+from .steps import subsample, views_array
+from .visibility import MAX_INCIDENCE_DEG
 
 #: A pose direction is left to the outline when the surfaces' information along it is
 #: below this share of the best-determined direction's.
@@ -104,27 +102,52 @@ def _solve(H: np.ndarray, g: np.ndarray, scale: float) -> np.ndarray:
     return -Di @ V @ ((V.T @ (Di @ g)) / vals[strong])
 
 
-def _outline_icp(model, scan_points, T, viewpoint, gate_mm, iterations=50):
-    """Align the scan to the model surface the scanner should see, point to point (Open3D).
+def _weak_basis(H: np.ndarray, scale: float) -> np.ndarray:
+    """(6, k): the pose directions (w [rad], v [mm]) the surfaces leave (nearly) free, as
+    :func:`_solve` finds them."""
+    Di = np.diag([2.0 / scale] * 3 + [1.0] * 3)
+    vals, vecs = np.linalg.eigh(Di @ H @ Di)
+    return Di @ vecs[:, vals < WEAK_EIGEN * max(vals.max(), 1e-300)]
+
+
+def _outline_fit(model, scan_points, T, H, gate_mm, moved_mm, iterations=15, max_points=1500):
+    """Fix the directions the surfaces leave free from the outline: Gauss-Newton on the scan
+    points' distances to the whole mesh, in those directions only.
 
     Where a part's visible faces are all flat and parallel (a top seen from
-    above), only their outline fixes the pose in their plane; point-to-point
-    ICP between the scan and the visible model samples matches outline to
-    outline. Two rounds, recomputing what is visible.
+    above), only their outline fixes the pose in their plane, and the ray
+    residuals say nothing of it. A scan point's distance to the mesh (Open3D's
+    ``compute_closest_points``) does: over a face it is the distance along
+    the face's normal, which holds nothing in the free directions, and where
+    the scan reaches past the face's edge it is the distance to the side face
+    or the edge, which pulls the model under the scan. The points past the
+    outline are few and lie beyond the noise, so they are weighted by a Tukey
+    loss at the gate, not at the noise. Damped Gauss-Newton steps in the free
+    directions (``H``'s weak eigenvectors), until a step moves the model by
+    less than ``moved_mm``.
     """
-    for _ in range(2):
-        visible, _ = visible_samples(model, T, viewpoint, 1.0)
-        if len(visible) < 10:
+    pts = subsample(scan_points, max_points)
+    V = _weak_basis(H, model.scale_mm)
+    scene = model.scene()
+    for _ in range(iterations):
+        q = apply_transform(invert_transform(T), pts)
+        near = scene.compute_closest_points(o3d.core.Tensor(q.astype(np.float32)))["points"]
+        on_model = apply_transform(T, near.numpy().astype(float))
+        r = pts - on_model
+        d = np.linalg.norm(r, axis=1)
+        ok = (d < gate_mm) & (d > 1e-9 * model.scale_mm)
+        if ok.sum() < 10:
             break
-        result = reg.registration_icp(
-            to_cloud(subsample(scan_points, 700)),
-            to_cloud(visible),
-            gate_mm,
-            np.eye(4),
-            reg.TransformationEstimationPointToPoint(),
-            reg.ICPConvergenceCriteria(1e-8, 1e-8, iterations),
-        )
-        T = invert_transform(np.asarray(result.transformation)) @ T
+        d, u, x = d[ok], r[ok] / d[ok, None], on_model[ok]
+        centre = apply_transform(T, model.centroid[None])[0]
+        J = np.hstack([np.cross(x - centre, u), u]) @ V  # d(u . motion of x) / d(step)
+        w = (1 - (d / gate_mm) ** 2) ** 2  # Tukey at the gate: the outline's points are few
+        Hk = (J * w[:, None]).T @ J
+        step = np.linalg.solve(Hk + 1e-9 * np.trace(Hk) * np.eye(len(Hk)), (J * w[:, None]).T @ d)
+        xi = V @ step
+        T = _apply(xi, T, model.centroid)
+        if np.linalg.norm(xi[:3]) * model.scale_mm / 2 + np.linalg.norm(xi[3:]) < moved_mm:
+            break
     return T
 
 
@@ -151,10 +174,9 @@ def refine_surface(
     Tukey loss at 3 noise stds (noise re-estimated robustly each iteration);
     Gauss-Newton on a perturbation about the model's centroid, damped so that
     directions the surfaces leave free do not drift. When such directions
-    exist (``outline``), a point-to-point ICP of the scan onto the visible
-    model surface fixes them from the outline, and the surface fit is
-    repeated. The scan is a random subset of ``max_points`` (no averaging
-    across edges).
+    exist (``outline``), the scan's distances to the whole mesh fix them from
+    the outline (:func:`_outline_fit`), and the surface fit is repeated. The
+    scan is a random subset of ``max_points`` (no averaging across edges).
 
     The first surface fit stops at ``LOOSE_SHARE`` of the noise (the outline
     or the final fit goes on from there). ``go_on``, when given, is asked with
@@ -184,7 +206,8 @@ def refine_surface(
     if go_on is not None and not go_on(T):
         return T, H
     if outline and objective.weak_directions(H):
-        T = _outline_icp(model, scan_points, T, viewpoint, 3.0 * sigma + 2.0 * model.spacing_mm)
+        gate = 3.0 * sigma + 2.0 * model.spacing_mm
+        T = _outline_fit(model, scan_points, T, H, gate, CONVERGED_SHARE * sigma)
     T = surface_fit(T, CONVERGED_SHARE)
     H, _, _ = objective.linearise(T)
     return T, H
