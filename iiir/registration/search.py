@@ -437,26 +437,32 @@ def belt_hypotheses(
     scan_in_belt = apply_transform(s2b, scan)
     centre = np.median(scan_in_belt[:, :2], axis=0)
     samples, normals = model.coverage_samples(voxel)
-    Ts = []
+    yaw = np.arange(0.0, 360.0, yaw_step_deg)[:, None]
+    yaws = Rotation.from_euler("z", yaw, degrees=True).as_matrix()
+    Ts, M = [], []
     for pose in model.stable_poses():
-        for yaw in np.arange(0.0, 360.0, yaw_step_deg):
-            Rb = Rotation.from_euler("z", yaw, degrees=True).as_matrix() @ pose.model2rest[:3, :3]
-            up = samples[(normals @ Rb.T)[:, 2] > 0.17]
-            seen = np.median(up @ Rb.T, axis=0)[:2] if len(up) else np.zeros(2)
-            model2belt = make_transform(Rb, [*(centre - seen), pose.model2rest[2, 3]])
-            Ts.append(b2s @ model2belt)
-    T = np.stack(Ts)
+        # what faces up does not change with the yaw: the model's samples seen from above
+        rest = pose.model2rest[:3, :3]
+        facing = (normals @ rest.T)[:, 2] > 0.17
+        up = samples[facing] @ rest.T
+        Rb = yaws @ rest
+        # the middle of what is seen from above at each yaw, put over the scan's middle
+        seen = np.median(up[None] @ np.swapaxes(yaws, 1, 2), axis=1)[:, :2] if len(up) else 0.0
+        model2belt = np.tile(np.eye(4), (len(yaws), 1, 1))
+        model2belt[:, :3, :3] = Rb
+        model2belt[:, :2, 3] = centre - seen
+        model2belt[:, 2, 3] = pose.model2rest[2, 3]
+        Ts.append(b2s @ model2belt)
+        vis = samples[facing] if facing.sum() >= 5 else samples
+        k0 = sum(len(T) for T in Ts[:-1])
+        M += [_take(vis, SWEEP_MODEL_POINTS, seed + k0 + k, True) for k in range(len(yaws))]
+    T = np.concatenate(Ts)
     R, t = T[:, :3, :3], T[:, :3, 3]
+    M = np.stack(M)
     mgrid = model_grid(model, voxel)
     sgrid = DistanceGrid.of_points(scan, 0.75 * voxel, 4.0 * voxel)
     S = _take(scan, 2 * SWEEP_SCAN_POINTS, seed)
-    # the model side: samples facing up in the belt frame, per hypothesis
-    up_in_model = np.einsum("kji,j->ki", R, b2s[:3, 2])
-    M = []
-    for k in range(len(R)):
-        vis = samples[normals @ up_in_model[k] > 0.17]
-        M.append(_take(vis if len(vis) >= 5 else samples, SWEEP_MODEL_POINTS, seed + k, True))
-    M = np.stack(M)
+    up_in_model = np.einsum("kji,j->ki", R, b2s[:3, 2])  # the belt's normal in the model frame
     cost = _two_way_cost(R, t, S, M, mgrid, sgrid, 2.0 * voxel)
     order = np.argsort(cost, kind="stable")[:BELT_ALIGN_BATCH]
     R, t, M, up_in_model = R[order], t[order], M[order], up_in_model[order]
