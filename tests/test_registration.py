@@ -175,6 +175,24 @@ def test_a_near_symmetric_twin_is_never_passed_as_ok(models, name, seed, method)
         assert res.status == "ambiguous", res.reason
 
 
+def test_a_feature_methods_pose_does_not_push_out_the_searchs_contenders(models):
+    """FPFH + FGR's pose is refined before the screen and so outranks the view search's coarse
+    poses there; it is refined beside the search's own contenders, not in place of one. On
+    this depth-camera scan of the notched block FGR lands on the turned twin; when it took a
+    contender's place, the right pose was not among the candidates and the twin came back
+    ok."""
+    part, model = load_part("notched_block"), _model(models, "notched_block")
+    scan = depth_scan_part(part, seed=7919 * 2 + sum(map(ord, "notched_block")))
+    sym = model_symmetries(model)
+
+    def rotation_error(T):
+        return pose_errors(T, scan.model2scanner, model, part.target_in_model, sym)["rotation_deg"]
+
+    res = register(model, scan.points_in_scanner, "fast")
+    assert min(rotation_error(c.model2scanner) for c in res.candidates) < 2.0
+    assert res.status != "ok" or rotation_error(res.model2scanner) < 2.0, res.reason
+
+
 @pytest.mark.parametrize(
     "scanned, model",
     [("bracket", "housing"), ("plate", "panel"), ("box", "bracket"), ("housing", "notched_block")],

@@ -103,6 +103,7 @@ class Proposal:
     hypotheses: list[np.ndarray]
     own: np.ndarray | None = None
     contenders: int = 3  # hypotheses refined finely however the screen ranks them
+    extra: tuple[np.ndarray, ...] = ()  # the method's own poses: refined beside the contenders
     turns: bool = False  # also try the principal turns of the screen's best
     viewpoint: np.ndarray | None = None  # the viewpoint the method settled on, if it chose one
 
@@ -147,9 +148,12 @@ def _general(pr: Problem) -> Proposal:
 def _with_rivals(pr: Problem, hypotheses: list[np.ndarray], own=None) -> Proposal:
     """A feature-based method's hypotheses, with the view search's as rivals: verification can
     only tell a wrong pose from the right one when the right one is among the candidates, and
-    feature matching alone often does not find it (notebook 02)."""
-    rivals = _general(pr)
-    return Proposal(hypotheses + rivals.hypotheses, own=own, turns=True, viewpoint=rivals.viewpoint)
+    feature matching alone often does not find it (notebook 02).
+
+    The method's poses are refined beside the view search's own contenders, which are chosen
+    as the view search alone chooses them: a method's pose, already refined, would otherwise
+    outrank the search's coarse poses on the screen and push the right one out."""
+    return replace(_general(pr), own=own, extra=tuple(hypotheses))
 
 
 def _fast(pr: Problem) -> Proposal:
@@ -216,22 +220,18 @@ def refine_distinct(pr: Problem, poses: list[np.ndarray], sym: Symmetries) -> li
     return done
 
 
-def settle(
-    pr: Problem,
-    hypotheses: list[np.ndarray],
-    contenders: int,
-    own: np.ndarray | None,
-    turns: bool = False,
-) -> tuple[list[Candidate], float, Scorer]:
+def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Scorer]:
     """Screen the (coarsely aligned) hypotheses, refine the contenders finely, score all.
 
     Contenders are the ``contenders`` best on the screen and any within three
-    times the ambiguity margin of the best (four at most); the method's own
-    pose is scored as it is. Returns (candidates, sigma, scorer).
+    times the ambiguity margin of the best (four at most), then the method's
+    ``extra`` poses; the method's own pose is scored as it is. Returns
+    (candidates, sigma, scorer).
     """
+    hypotheses, contenders, own = proposal.hypotheses, proposal.contenders, proposal.own
     screen = pr.scorer(800)
     ranked, _ = screen.candidates(hypotheses, full=False)
-    if turns:
+    if proposal.turns:
         # the turns of the screen's best: a near-symmetric twin of it is the pose it is most
         # easily confused with, whether or not the search proposed it
         more = _turned(pr, ranked[0].model2scanner)
@@ -244,7 +244,7 @@ def settle(
         for i, c in enumerate(ranked)
         if i < contenders or c.evidence < 3 * MIN_EVIDENCE
     ][: max(contenders, 4)]
-    fine = refine_distinct(pr, close, sym)
+    fine = refine_distinct(pr, close + list(proposal.extra), sym)
     scorer = pr.scorer()
     if pr.model.mesh is not None and fine:
         # the contenders were refined on part of the scan, enough to rank them; the best is
@@ -376,9 +376,7 @@ def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
             "points": proposal.viewpoint,
             "source": view_info["source"] + ", on the side the model fits best",
         }
-    cands, sigma, scorer = settle(
-        pr, proposal.hypotheses, proposal.contenders, proposal.own, proposal.turns
-    )
+    cands, sigma, scorer = settle(pr, proposal)
     return _grade(pr, method, cands, sigma, sym, proposal.own), view_info
 
 
