@@ -61,9 +61,9 @@ BELT_HEIGHT_SHARE, BELT_TILT_TOL_DEG = 0.03, 3.0
 #: Poses whose model points differ by less than this share of the model's size (RMS) are
 #: the same pose.
 DISTINCT_POSE_SHARE = 0.04
-#: Contenders are refined on this many scan points; the best is then finished on all that
-#: the refinement takes (``refine_surface``'s ``max_points``).
-CONTENDER_POINTS = 1500
+#: Contenders are refined on this many scan points; the best is then finished on all of the
+#: scan, up to ``FINISH_POINTS`` (the pose's std falls as one over the root of the points).
+CONTENDER_POINTS, FINISH_POINTS = 1500, 20000
 #: A method's own pose counts as its refinement's only within this share of the model's
 #: size; farther, a clearly better refinement grades it ``failed`` (right basin, imprecise).
 SAME_POSE_SHARE = 0.007
@@ -104,7 +104,7 @@ class Proposal:
     own: np.ndarray | None = None
     contenders: int = 3  # hypotheses refined finely however the screen ranks them
     extra: tuple[np.ndarray, ...] = ()  # the method's own poses: refined beside the contenders
-    turns: bool = False  # also try the principal turns of the screen's best
+    turns: bool = False  # also refine the answer's turned twin (a near-symmetric part's)
     viewpoint: np.ndarray | None = None  # the viewpoint the method settled on, if it chose one
 
 
@@ -203,21 +203,40 @@ def refine(pr: Problem, T: np.ndarray, go_on=None, max_points: int = 3000) -> np
     return refine_surface(pr.model, pr.scan, T, pr.viewpoint, go_on=go_on, max_points=max_points)[0]
 
 
-def refine_distinct(pr: Problem, poses: list[np.ndarray], sym: Symmetries) -> list[np.ndarray]:
+def refine_distinct(
+    pr: Problem, poses: list[np.ndarray], sym: Symmetries, done: list[np.ndarray] = ()
+) -> list[np.ndarray]:
     """The poses refined finely, in order, leaving out any that reaches a pose already refined
-    (within ``DISTINCT_POSE_SHARE``, up to the model's symmetries): grading would merge it
-    with that one. A mesh model's refinement stops such a pose after its first surface fit."""
-    same = DISTINCT_POSE_SHARE * pr.model.scale_mm
-    done: list[np.ndarray] = []
+    (within ``DISTINCT_POSE_SHARE``, up to the model's symmetries), here or in ``done``:
+    grading would merge it with that one. A mesh model's refinement stops such a pose after
+    its first surface fit."""
+    known, fine = list(done), []
 
     def new(T: np.ndarray) -> bool:
-        return all(symmetric_distance(pr.model, T, D, sym) > same for D in done)
+        return _distinct(pr, T, known, sym)
 
     for T in poses:
-        fine = refine(pr, T, go_on=new, max_points=CONTENDER_POINTS)
-        if new(fine):
-            done.append(fine)
-    return done
+        T = refine(pr, T, go_on=new, max_points=CONTENDER_POINTS)
+        if new(T):
+            known.append(T)
+            fine.append(T)
+    return fine
+
+
+def _distinct(pr: Problem, T: np.ndarray, poses: list[np.ndarray], sym: Symmetries) -> bool:
+    """Whether T is another answer than each of the poses (``DISTINCT_POSE_SHARE``, up to the
+    model's symmetries)."""
+    same = DISTINCT_POSE_SHARE * pr.model.scale_mm
+    return all(symmetric_distance(pr.model, T, P, sym) > same for P in poses)
+
+
+def _twin(pr: Problem, screen: Scorer, T: np.ndarray, poses: list[np.ndarray], sym: Symmetries):
+    """The quarter or half turn of T (aligned) that the screen ranks best among those that are
+    other answers than all of the poses; None when every turn is one of them."""
+    ranked, _ = screen.candidates(_turned(pr, T), full=False)
+    return next(
+        (c.model2scanner for c in ranked if _distinct(pr, c.model2scanner, poses, sym)), None
+    )
 
 
 def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Scorer]:
@@ -225,17 +244,14 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
 
     Contenders are the ``contenders`` best on the screen and any within three
     times the ambiguity margin of the best (four at most), then the method's
-    ``extra`` poses; the method's own pose is scored as it is. Returns
-    (candidates, sigma, scorer).
+    ``extra`` poses. With ``turns``, the best refined pose's quarter and half
+    turns are aligned and the screen's best of them is refined too, unless a
+    contender already reached it. The best is finished on the whole scan; the
+    method's own pose is scored as it is. Returns (candidates, sigma, scorer).
     """
     hypotheses, contenders, own = proposal.hypotheses, proposal.contenders, proposal.own
     screen = pr.scorer(800)
     ranked, _ = screen.candidates(hypotheses, full=False)
-    if proposal.turns:
-        # the turns of the screen's best: a near-symmetric twin of it is the pose it is most
-        # easily confused with, whether or not the search proposed it
-        more = _turned(pr, ranked[0].model2scanner)
-        ranked, _ = screen.candidates(hypotheses + more, full=False)
     # one contender per distinct answer (poses equal up to the model's symmetries are one)
     sym = model_symmetries(pr.model)
     ranked = merge(pr.model, ranked, sym, DISTINCT_POSE_SHARE * pr.model.scale_mm)
@@ -246,11 +262,20 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
     ][: max(contenders, 4)]
     fine = refine_distinct(pr, close + list(proposal.extra), sym)
     scorer = pr.scorer()
-    if pr.model.mesh is not None and fine:
+    best = scorer.candidates(fine, full=False)[0][0].model2scanner
+    if proposal.turns:
+        # the refined answer's turned twin is refined too, unless a contender already reached
+        # it: the scan tells a near-symmetric part from its twin only when both are scored
+        twin = _twin(pr, screen, best, fine, sym)
+        if twin is not None:
+            fine = fine + refine_distinct(pr, [twin], sym, done=fine)
+            best = scorer.candidates(fine, full=False)[0][0].model2scanner
+    if pr.model.mesh is not None:
         # the contenders were refined on part of the scan, enough to rank them; the best is
-        # finished on all of the refinement's points (its outline is kept)
-        best = scorer.candidates(fine, full=False)[0][0].model2scanner
-        done = refine_surface(pr.model, pr.scan, best, pr.viewpoint, outline=False)[0]
+        # finished on all of it (its outline is kept)
+        done = refine_surface(
+            pr.model, pr.scan, best, pr.viewpoint, outline=False, max_points=FINISH_POINTS
+        )[0]
         fine = [done if T is best else T for T in fine]
     cands, sigma = scorer.candidates(fine + ([] if own is None else [own]))
     return cands, sigma, scorer

@@ -364,10 +364,9 @@ def global_hypotheses(
     or, when none is known, both sides of the axis the scan's surfaces face
     (the model then says which side sees what the scan holds). The sweep's
     translations come from the centres of what is seen, which a partial or
-    cluttered view puts off; the alignment pulls most of them in. The best few
-    are also restarted from shifts of an eighth of the model's size along its
-    axes (a part that slides along one of its faces has a neighbouring
-    minimum there), aligned again, and all are rescored.
+    cluttered view puts off; the alignment pulls most of them in, and the fine
+    stage's outline fit (:mod:`iiir.registration.surface`) the rest along
+    faces the part slides on.
     """
     c_s = scan.mean(axis=0)
     axes = [(v - c_s) / np.linalg.norm(v - c_s) for v in viewpoints]
@@ -398,17 +397,6 @@ def global_hypotheses(
         )
         return _two_way_cost(R, t, S, M, mgrid, sgrid, 2.0 * voxel)
 
-    cost = rescore(R, t, which)
-    order = np.argsort(cost, kind="stable")
-    poses = [make_transform(R[i], t[i]) for i in order]
-    top = [order[i] for i in distinct(model, poses, voxel, 6)]
-    shift = model.scale_mm / 8.0 * np.concatenate([np.eye(3), -np.eye(3)])
-    R2 = np.repeat(R[top], len(shift), axis=0)
-    t2 = np.repeat(t[top], len(shift), axis=0)
-    t2 = t2 + np.einsum("kij,kj->ki", R2, np.tile(shift, (len(top), 1)))
-    w2 = np.repeat(which[top], len(shift))
-    R2, t2 = align_batch(model, scan, R2, t2, voxel, seed=seed)
-    R, t, which = np.concatenate([R, R2]), np.concatenate([t, t2]), np.concatenate([which, w2])
     cost = rescore(R, t, which)
     order = np.argsort(cost, kind="stable")
     poses = [make_transform(R[i], t[i]) for i in order]

@@ -128,6 +128,7 @@ def _outline_fit(model, scan_points, T, H, gate_mm, moved_mm, iterations=15, max
     """
     pts = subsample(scan_points, max_points)
     V = _weak_basis(H, model.scale_mm)
+    damping = _Damping(model.scale_mm)
     scene = model.scene()
     for _ in range(iterations):
         q = apply_transform(invert_transform(T), pts)
@@ -144,11 +145,35 @@ def _outline_fit(model, scan_points, T, H, gate_mm, moved_mm, iterations=15, max
         w = (1 - (d / gate_mm) ** 2) ** 2  # Tukey at the gate: the outline's points are few
         Hk = (J * w[:, None]).T @ J
         step = np.linalg.solve(Hk + 1e-9 * np.trace(Hk) * np.eye(len(Hk)), (J * w[:, None]).T @ d)
-        xi = V @ step
+        xi = damping(V @ step)
         T = _apply(xi, T, model.centroid)
-        if np.linalg.norm(xi[:3]) * model.scale_mm / 2 + np.linalg.norm(xi[3:]) < moved_mm:
+        if damping.moved(xi) < moved_mm:
             break
     return T
+
+
+class _Damping:
+    """Halves the steps of an iteration each time a step turns back on the last one.
+
+    Reweighted Gauss-Newton (Tukey weights, points entering and leaving the
+    gate or the mesh's shadow) can fall into a cycle that steps back and forth
+    between two poses without converging; halving a reversing step lands
+    between them and lets the steps shrink."""
+
+    def __init__(self, scale: float):
+        self.scale, self.factor, self.last = scale, 1.0, None
+
+    def moved(self, xi: np.ndarray) -> float:
+        """How far a step moves the model (rotation at half the model's size)."""
+        return float(np.linalg.norm(xi[:3]) * self.scale / 2 + np.linalg.norm(xi[3:]))
+
+    def __call__(self, xi: np.ndarray) -> np.ndarray:
+        if self.last is not None and xi @ self.last < -0.5 * np.linalg.norm(xi) * np.linalg.norm(
+            self.last
+        ):
+            self.factor *= 0.5
+        self.last = xi = self.factor * xi
+        return xi
 
 
 def refine_surface(
@@ -192,12 +217,12 @@ def refine_surface(
     objective = SurfaceObjective(model, scan_points, viewpoint)
 
     def surface_fit(T, share):
+        damping = _Damping(model.scale_mm)
         for _ in range(iterations):
             H, g, sigma = objective.linearise(T)
-            xi = _solve(H, g, model.scale_mm)
+            xi = damping(_solve(H, g, model.scale_mm))
             T = _apply(xi, T, model.centroid)
-            moved = np.linalg.norm(xi[:3]) * model.scale_mm / 2 + np.linalg.norm(xi[3:])
-            if moved < share * sigma:
+            if damping.moved(xi) < share * sigma:
                 break  # the model moved by a negligible share of the noise
         return T
 

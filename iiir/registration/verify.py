@@ -60,6 +60,9 @@ MAX_KNOWN_NOISE_RATIO = 2.0
 #: summed over points: neighbouring residuals are not independent (a model that differs
 #: from the part, a refinement in a nearby minimum), so summed evidence overstates.
 MIN_EVIDENCE = 0.1
+#: The pose's std is predicted from this many scan points at most: as many as its final
+#: refinement uses (``iiir.registration.methods.FINISH_POINTS``).
+POSE_STD_POINTS = 20000
 #: The scan pins the pose down when the predicted std stays below these shares of the
 #: model's size (translation) and these degrees (rotation).
 MAX_POSE_STD_SHARE, MAX_POSE_STD_DEG = 0.01, 1.0
@@ -253,7 +256,7 @@ def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint) -> PoseSt
     Directions the visible surfaces leave free (``outline_held_directions``,
     held by the outline alignment instead) are left out of the two stds.
     """
-    pts = subsample(scan, 4000)
+    pts = subsample(scan, POSE_STD_POINTS)
     if model.mesh is not None:
         H = SurfaceObjective(model, pts, viewpoint).linearise(T)[0]
     else:
