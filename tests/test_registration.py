@@ -175,12 +175,12 @@ def test_a_near_symmetric_twin_is_never_passed_as_ok(models, name, seed, method)
         assert res.status == "ambiguous", res.reason
 
 
-def test_a_feature_methods_pose_does_not_push_out_the_searchs_contenders(models):
-    """FPFH + FGR's pose is refined before the screen and so outranks the view search's coarse
-    poses there; it is refined beside the search's own contenders, not in place of one. On
-    this depth-camera scan of the notched block FGR lands on the turned twin; when it took a
-    contender's place, the right pose was not among the candidates and the twin came back
-    ok."""
+@pytest.mark.parametrize("method, seed", [("fast", 0), ("general", 17)])
+def test_the_right_pose_of_a_near_symmetric_part_is_among_the_candidates(models, method, seed):
+    """A depth-camera scan of the notched block whose turned twin explains it nearly as well
+    (FPFH + FGR lands on the twin). The right pose must be scored, whatever the search's
+    contenders are: the method's own pose is refined beside them, not in place of one, and
+    the refined answer's twin is refined too. The twin never comes back ok."""
     part, model = load_part("notched_block"), _model(models, "notched_block")
     scan = depth_scan_part(part, seed=7919 * 2 + sum(map(ord, "notched_block")))
     sym = model_symmetries(model)
@@ -188,7 +188,7 @@ def test_a_feature_methods_pose_does_not_push_out_the_searchs_contenders(models)
     def rotation_error(T):
         return pose_errors(T, scan.model2scanner, model, part.target_in_model, sym)["rotation_deg"]
 
-    res = register(model, scan.points_in_scanner, "fast")
+    res = register(model, scan.points_in_scanner, method, seed=seed)
     assert min(rotation_error(c.model2scanner) for c in res.candidates) < 2.0
     assert res.status != "ok" or rotation_error(res.model2scanner) < 2.0, res.reason
 
