@@ -42,7 +42,7 @@ from .result import RegistrationResult
 from .scanstats import ESTIMATED, ScanStats, estimate_viewpoint, scan_spacing, scan_stats
 from .search import align_batch, belt_hypotheses, global_hypotheses
 from .steps import auto_voxel, clean_scan, fgr, paper_pipeline, refine_icp
-from .surface import refine_surface
+from .surface import LOOSE_SHARE, refine_surface
 from .symmetry import Symmetries, canonical, model_symmetries
 from .verify import (
     MIN_EVIDENCE,
@@ -194,13 +194,23 @@ def default_method(belt2scanner: np.ndarray | None) -> str:
     return "prior" if belt2scanner is not None else "general"
 
 
-def refine(pr: Problem, T: np.ndarray, go_on=None, max_points: int = 3000) -> np.ndarray:
-    """The fine stage: the exact-surface refinement for mesh models, fine ICP otherwise.
-    ``go_on`` (mesh models) may stop it after its first surface fit, on ``max_points`` of the
-    scan (:func:`~iiir.registration.surface.refine_surface`)."""
+def refine(pr: Problem, T: np.ndarray, go_on=None) -> np.ndarray:
+    """A contender's refinement: the exact-surface refinement for mesh models, on
+    ``CONTENDER_POINTS`` of the scan and to ``LOOSE_SHARE`` of the noise (enough to rank
+    contenders; the best is finished in :func:`settle`), fine ICP otherwise. ``go_on`` (mesh
+    models) may stop it after its first surface fit
+    (:func:`~iiir.registration.surface.refine_surface`)."""
     if pr.model.mesh is None:
         return refine_icp(pr.model, pr.scan, T, pr.voxel, (0.5, 0.25), 30)
-    return refine_surface(pr.model, pr.scan, T, pr.viewpoint, go_on=go_on, max_points=max_points)[0]
+    return refine_surface(
+        pr.model,
+        pr.scan,
+        T,
+        pr.viewpoint,
+        go_on=go_on,
+        max_points=CONTENDER_POINTS,
+        converged_share=LOOSE_SHARE,
+    )[0]
 
 
 def refine_distinct(
@@ -216,7 +226,7 @@ def refine_distinct(
         return _distinct(pr, T, known, sym)
 
     for T in poses:
-        T = refine(pr, T, go_on=new, max_points=CONTENDER_POINTS)
+        T = refine(pr, T, go_on=new)
         if new(T):
             known.append(T)
             fine.append(T)
@@ -272,10 +282,8 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
             best = scorer.candidates(fine, full=False)[0][0].model2scanner
     if pr.model.mesh is not None:
         # the contenders were refined on part of the scan, enough to rank them; the best is
-        # finished on all of it (its outline is kept)
-        done = refine_surface(
-            pr.model, pr.scan, best, pr.viewpoint, outline=False, max_points=FINISH_POINTS
-        )[0]
+        # finished on all of it
+        done = refine_surface(pr.model, pr.scan, best, pr.viewpoint, max_points=FINISH_POINTS)[0]
         fine = [done if T is best else T for T in fine]
     cands, sigma = scorer.candidates(fine + ([] if own is None else [own]))
     return cands, sigma, scorer

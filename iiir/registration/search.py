@@ -198,14 +198,19 @@ def model_views(model: Model, spacing: float) -> list[View]:
     return cache[key]
 
 
-def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector a onto unit vector b (Rodrigues)."""
-    v, c = np.cross(a, b), float(a @ b)
-    if c < -1 + 1e-9:  # opposite: a half turn about any axis normal to a
-        n = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        return Rotation.from_rotvec(np.pi * n / np.linalg.norm(n)).as_matrix()
-    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + K + K @ K / (1.0 + c)
+def _turns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n, 3, 3): the smallest rotations taking the unit vectors a (n, 3) onto the unit vector
+    b (Rodrigues); a half turn about an axis normal to a where a is opposite b."""
+    v, c = np.cross(a, b), a @ b
+    K = np.zeros((len(a), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    opposite = c < -1 + 1e-9
+    R = np.eye(3) + K + K @ K / np.where(opposite, 1.0, 1.0 + c)[:, None, None]
+    for i in np.flatnonzero(opposite):
+        n = np.cross(a[i], [1.0, 0.0, 0.0] if abs(a[i, 0]) < 0.9 else [0.0, 1.0, 0.0])
+        R[i] = Rotation.from_rotvec(np.pi * n / np.linalg.norm(n)).as_matrix()
+    return R
 
 
 def _take(points: np.ndarray, n: int, seed: int, exactly: bool = False) -> np.ndarray:
@@ -250,7 +255,7 @@ def sweep_views(
     angles = np.linspace(0.0, 2 * np.pi, N_ROLLS, endpoint=False)
     rolls = Rotation.from_rotvec(np.outer(angles, view_axis)).as_matrix()
     # every (view, roll) at once: rotations (V, R, 3, 3), translations, the views' samples
-    R = np.einsum("rij,vjk->vrik", rolls, np.stack([_turn(v.direction, view_axis) for v in views]))
+    R = np.einsum("rij,vjk->vrik", rolls, _turns(np.stack([v.direction for v in views]), view_axis))
     t = c_s - np.einsum("vrij,vj->vri", R, np.stack([v.centre for v in views]))
     M = np.stack(
         [_take(v.samples, SWEEP_MODEL_POINTS, seed + k, True) for k, v in enumerate(views)]

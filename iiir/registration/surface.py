@@ -186,6 +186,7 @@ def refine_surface(
     max_points: int = 3000,
     seed: int = 0,
     go_on: Callable[[np.ndarray], bool] | None = None,
+    converged_share: float = CONVERGED_SHARE,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Refine a pose against the model's exact surface (ray residuals) and, where that leaves
     the pose free, its outline.
@@ -203,8 +204,9 @@ def refine_surface(
     the outline (:func:`_outline_fit`), and the surface fit is repeated. The
     scan is a random subset of ``max_points`` (no averaging across edges).
 
-    The first surface fit stops at ``LOOSE_SHARE`` of the noise (the outline
-    or the final fit goes on from there). ``go_on``, when given, is asked with
+    The fits stop when a step moves the model by less than ``converged_share``
+    of the noise; the first surface fit at ``LOOSE_SHARE`` (the outline or the
+    final fit goes on from there). ``go_on``, when given, is asked with
     that first fit's pose whether to go on: a caller refining several
     hypotheses stops one that has reached a pose it already has.
 
@@ -232,7 +234,7 @@ def refine_surface(
         return T, H
     if outline and objective.weak_directions(H):
         gate = 3.0 * sigma + 2.0 * model.spacing_mm
-        T = _outline_fit(model, scan_points, T, H, gate, CONVERGED_SHARE * sigma)
-    T = surface_fit(T, CONVERGED_SHARE)
+        T = _outline_fit(model, scan_points, T, H, gate, converged_share * sigma)
+    T = surface_fit(T, converged_share)
     H, _, _ = objective.linearise(T)
     return T, H
