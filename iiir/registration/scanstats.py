@@ -84,6 +84,13 @@ def scan_stats(
     dist, _ = tree.query(q, k=min(K_LOCAL, len(pts) - 1) + 1)
     spacing = float(np.median(dist[:, 1]))
     isolated = dist[:, -1] > 6.0 * spacing
+    fits: dict[int, tuple[float, np.ndarray]] = {}  # per thinning: the last loop's is reused
+
+    def scatter(step: int) -> tuple[float, np.ndarray]:
+        if step not in fits:
+            fits[step] = _plane_scatter(pts, tree, q, step)
+        return fits[step]
+
     if noise_mm is None:
         noise, radius = _plane_scatter(pts, tree, q, 1, 2 * K_LOCAL)[0], 0.0
         size = float(np.linalg.norm(np.ptp(q, axis=0)))
@@ -93,10 +100,10 @@ def scan_stats(
             if wanted <= 1.05 * radius:
                 break
             radius = wanted
-            noise = _plane_scatter(pts, tree, q, _thinning(radius, spacing))[0]
+            noise = scatter(_thinning(radius, spacing))[0]
     else:
         noise, radius = float(noise_mm), max(4.0 * spacing, 8.0 * float(noise_mm))
-    off = _plane_scatter(pts, tree, q, _thinning(max(radius, 4.0 * spacing), spacing))[1]
+    off = scatter(_thinning(max(radius, 4.0 * spacing), spacing))[1]
     outlier = (off > OUTLIER_SIGMA * max(noise, 1e-9) + 0.5 * spacing) | isolated
     lo, hi = np.percentile(pts, [1, 99], axis=0)
     return ScanStats(
