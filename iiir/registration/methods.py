@@ -45,6 +45,7 @@ from .steps import auto_voxel, clean_scan, fgr, paper_pipeline, refine_icp
 from .surface import LOOSE_SHARE, refine_surface
 from .symmetry import Symmetries, canonical, model_symmetries
 from .verify import (
+    FINISH_POINTS,
     MIN_EVIDENCE,
     Candidate,
     Scorer,
@@ -62,8 +63,8 @@ BELT_HEIGHT_SHARE, BELT_TILT_TOL_DEG = 0.03, 3.0
 #: the same pose.
 DISTINCT_POSE_SHARE = 0.04
 #: Contenders are refined on this many scan points; the best is then finished on all of the
-#: scan, up to ``FINISH_POINTS`` (the pose's std falls as one over the root of the points).
-CONTENDER_POINTS, FINISH_POINTS = 1500, 20000
+#: scan, up to ``FINISH_POINTS``.
+CONTENDER_POINTS = 1500
 #: A method's own pose counts as its refinement's only within this share of the model's
 #: size; farther, a clearly better refinement grades it ``failed`` (right basin, imprecise).
 SAME_POSE_SHARE = 0.007
@@ -233,6 +234,11 @@ def refine_distinct(
     return fine
 
 
+def _best(scorer: Scorer, poses: list[np.ndarray]) -> np.ndarray:
+    """The pose of the lowest residual cost (no coverage or free-space checks)."""
+    return scorer.candidates(poses, full=False)[0][0].model2scanner
+
+
 def _distinct(pr: Problem, T: np.ndarray, poses: list[np.ndarray], sym: Symmetries) -> bool:
     """Whether T is another answer than each of the poses (``DISTINCT_POSE_SHARE``, up to the
     model's symmetries)."""
@@ -272,15 +278,14 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
     ][: max(contenders, 4)]
     fine = refine_distinct(pr, close + list(proposal.extra), sym)
     scorer = pr.scorer()
-    best = scorer.candidates(fine, full=False)[0][0].model2scanner
     if proposal.turns:
         # the refined answer's turned twin is refined too, unless a contender already reached
         # it: the scan tells a near-symmetric part from its twin only when both are scored
-        twin = _twin(pr, screen, best, fine, sym)
+        twin = _twin(pr, screen, _best(scorer, fine), fine, sym)
         if twin is not None:
             fine = fine + refine_distinct(pr, [twin], sym, done=fine)
-            best = scorer.candidates(fine, full=False)[0][0].model2scanner
     if pr.model.mesh is not None:
+        best = _best(scorer, fine)
         # the contenders were refined on part of the scan, enough to rank them; the best is
         # finished on all of it
         done = refine_surface(pr.model, pr.scan, best, pr.viewpoint, max_points=FINISH_POINTS)[0]

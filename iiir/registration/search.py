@@ -447,8 +447,7 @@ def belt_hypotheses(
         model2belt[:, 2, 3] = pose.model2rest[2, 3]
         Ts.append(b2s @ model2belt)
         vis = samples[facing] if facing.sum() >= 5 else samples
-        k0 = sum(len(T) for T in Ts[:-1])
-        M += [_take(vis, SWEEP_MODEL_POINTS, seed + k0 + k, True) for k in range(len(yaws))]
+        M += [_take(vis, SWEEP_MODEL_POINTS, seed + len(M) + k, True) for k in range(len(yaws))]
     T = np.concatenate(Ts)
     R, t = T[:, :3, :3], T[:, :3, 3]
     M = np.stack(M)

@@ -76,12 +76,9 @@ class SurfaceObjective:
         return H, g, sigma
 
     def weak_directions(self, H: np.ndarray) -> int:
-        """How many pose directions the visible surfaces leave (nearly) free: eigenvalues of
-        the normal matrix below 1 % of the largest, rotations scaled by the model's size."""
-        D = np.diag([self.model.scale_mm / 2] * 3 + [1.0] * 3)
-        Di = np.linalg.inv(D)
-        vals = np.linalg.eigvalsh(Di @ H @ Di)
-        return int(np.sum(vals < WEAK_EIGEN * max(vals.max(), 1e-300)))
+        """How many pose directions the visible surfaces leave (nearly) free
+        (:func:`pose_directions`)."""
+        return int(np.sum(~pose_directions(H, self.model.scale_mm)[3]))
 
 
 def _apply(xi: np.ndarray, T: np.ndarray, centre_in_model: np.ndarray) -> np.ndarray:
@@ -91,23 +88,27 @@ def _apply(xi: np.ndarray, T: np.ndarray, centre_in_model: np.ndarray) -> np.nda
     return make_transform(R, c + xi[3:] - R @ c) @ T
 
 
-def _solve(H: np.ndarray, g: np.ndarray, scale: float) -> np.ndarray:
-    """Gauss-Newton step in the directions the data determine; the (nearly) free ones,
-    eigenvalues below ``WEAK_EIGEN`` of the largest (rotations scaled to displacements
-    at the model's size), stay put: noise would only push the pose along them."""
+def pose_directions(H: np.ndarray, scale: float):
+    """The pose directions of an information matrix over (w [rad], v [mm]), rotations scaled
+    to displacements at half the model's size: (Di, vals, vecs, strong), where Di is the
+    scaling, vals and vecs the eigenpairs of Di H Di, and ``strong`` marks those the data
+    determine (at least ``WEAK_EIGEN`` of the largest); the others are (nearly) free."""
     Di = np.diag([2.0 / scale] * 3 + [1.0] * 3)
     vals, vecs = np.linalg.eigh(Di @ H @ Di)
-    strong = vals >= WEAK_EIGEN * max(vals.max(), 1e-300)
+    return Di, vals, vecs, vals >= WEAK_EIGEN * max(vals.max(), 1e-300)
+
+
+def _solve(H: np.ndarray, g: np.ndarray, scale: float) -> np.ndarray:
+    """Gauss-Newton step in the directions the data determine; the (nearly) free ones
+    (:func:`pose_directions`) stay put: noise would only push the pose along them."""
+    Di, vals, vecs, strong = pose_directions(H, scale)
     V = vecs[:, strong]
     return -Di @ V @ ((V.T @ (Di @ g)) / vals[strong])
 
 
-def _weak_basis(H: np.ndarray, scale: float) -> np.ndarray:
-    """(6, k): the pose directions (w [rad], v [mm]) the surfaces leave (nearly) free, as
-    :func:`_solve` finds them."""
-    Di = np.diag([2.0 / scale] * 3 + [1.0] * 3)
-    vals, vecs = np.linalg.eigh(Di @ H @ Di)
-    return Di @ vecs[:, vals < WEAK_EIGEN * max(vals.max(), 1e-300)]
+def _moved(xi: np.ndarray, scale: float) -> float:
+    """How far a step (w, v) moves the model: the rotation at half the model's size."""
+    return float(np.linalg.norm(xi[:3]) * scale / 2 + np.linalg.norm(xi[3:]))
 
 
 def _outline_fit(model, scan_points, T, H, gate_mm, moved_mm, iterations=15, max_points=1500):
@@ -127,8 +128,9 @@ def _outline_fit(model, scan_points, T, H, gate_mm, moved_mm, iterations=15, max
     less than ``moved_mm``.
     """
     pts = subsample(scan_points, max_points)
-    V = _weak_basis(H, model.scale_mm)
-    damping = _Damping(model.scale_mm)
+    Di, _, vecs, strong = pose_directions(H, model.scale_mm)
+    V = Di @ vecs[:, ~strong]  # the free directions, in (w, v)
+    damping = _Damping()
     scene = model.scene()
     for _ in range(iterations):
         q = apply_transform(invert_transform(T), pts)
@@ -147,7 +149,7 @@ def _outline_fit(model, scan_points, T, H, gate_mm, moved_mm, iterations=15, max
         step = np.linalg.solve(Hk + 1e-9 * np.trace(Hk) * np.eye(len(Hk)), (J * w[:, None]).T @ d)
         xi = damping(V @ step)
         T = _apply(xi, T, model.centroid)
-        if damping.moved(xi) < moved_mm:
+        if _moved(xi, model.scale_mm) < moved_mm:
             break
     return T
 
@@ -160,12 +162,8 @@ class _Damping:
     between two poses without converging; halving a reversing step lands
     between them and lets the steps shrink."""
 
-    def __init__(self, scale: float):
-        self.scale, self.factor, self.last = scale, 1.0, None
-
-    def moved(self, xi: np.ndarray) -> float:
-        """How far a step moves the model (rotation at half the model's size)."""
-        return float(np.linalg.norm(xi[:3]) * self.scale / 2 + np.linalg.norm(xi[3:]))
+    def __init__(self):
+        self.factor, self.last = 1.0, None
 
     def __call__(self, xi: np.ndarray) -> np.ndarray:
         if self.last is not None and xi @ self.last < -0.5 * np.linalg.norm(xi) * np.linalg.norm(
@@ -219,12 +217,12 @@ def refine_surface(
     objective = SurfaceObjective(model, scan_points, viewpoint)
 
     def surface_fit(T, share):
-        damping = _Damping(model.scale_mm)
+        damping = _Damping()
         for _ in range(iterations):
             H, g, sigma = objective.linearise(T)
             xi = damping(_solve(H, g, model.scale_mm))
             T = _apply(xi, T, model.centroid)
-            if damping.moved(xi) < share * sigma:
+            if _moved(xi, model.scale_mm) < share * sigma:
                 break  # the model moved by a negligible share of the noise
         return T
 

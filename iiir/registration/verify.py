@@ -34,7 +34,7 @@ from ..frames import apply_transform, invert_transform
 from .model import Model
 from .scanstats import ScanStats
 from .steps import subsample
-from .surface import WEAK_EIGEN, SurfaceObjective
+from .surface import SurfaceObjective, pose_directions
 from .symmetry import Symmetries
 from .visibility import inside, seen_through, visible_samples
 
@@ -60,9 +60,9 @@ MAX_KNOWN_NOISE_RATIO = 2.0
 #: summed over points: neighbouring residuals are not independent (a model that differs
 #: from the part, a refinement in a nearby minimum), so summed evidence overstates.
 MIN_EVIDENCE = 0.1
-#: The pose's std is predicted from this many scan points at most: as many as its final
-#: refinement uses (``iiir.registration.methods.FINISH_POINTS``).
-POSE_STD_POINTS = 20000
+#: A chosen pose is finished on this many scan points at most, and its std predicted from as
+#: many (the std falls as one over the root of the points).
+FINISH_POINTS = 20000
 #: The scan pins the pose down when the predicted std stays below these shares of the
 #: model's size (translation) and these degrees (rotation).
 MAX_POSE_STD_SHARE, MAX_POSE_STD_DEG = 0.01, 1.0
@@ -256,7 +256,7 @@ def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint) -> PoseSt
     Directions the visible surfaces leave free (``outline_held_directions``,
     held by the outline alignment instead) are left out of the two stds.
     """
-    pts = subsample(scan, POSE_STD_POINTS)
+    pts = subsample(scan, FINISH_POINTS)
     if model.mesh is not None:
         H = SurfaceObjective(model, pts, viewpoint).linearise(T)[0]
     else:
@@ -267,9 +267,7 @@ def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint) -> PoseSt
         inl = dist < 3 * sigma
         J = np.hstack([np.cross(p[inl] - model.centroid, nrm[inl]), nrm[inl]])
         H = J.T @ J / sigma**2
-    Di = np.diag([2.0 / model.scale_mm] * 3 + [1.0] * 3)
-    vals, vecs = np.linalg.eigh(Di @ H @ Di)
-    strong = vals >= WEAK_EIGEN * max(vals.max(), 1e-300)
+    Di, vals, vecs, strong = pose_directions(H, model.scale_mm)
     cov = Di @ (vecs[:, strong] / vals[strong]) @ vecs[:, strong].T @ Di
     return PoseStd(
         rotation_deg=float(np.degrees(np.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]).max(), 0)))),
