@@ -244,6 +244,9 @@ def _scan_rows(
                 runner_up_evidence=(
                     res.candidates[1].evidence if len(res.candidates) > 1 else None
                 ),
+                runner_up_log_lr=(
+                    res.candidates[1].likelihood_ratio if len(res.candidates) > 1 else None
+                ),
                 chosen_right=None,
                 warnings=len(res.warnings),
             )
@@ -406,7 +409,7 @@ def decision_margins(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
             deficit = np.array([1 - r["outliers"] - r["fitness"] for r in sub])
             cov, st, nr = values("coverage"), values("seen_through"), values("noise_ratio")
-            ev2 = values("runner_up_evidence")
+            ev2, lr2 = values("runner_up_evidence"), values("runner_up_log_lr")
             out.append(
                 {
                     "source": source,
@@ -417,6 +420,7 @@ def decision_margins(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "seen through, max": float(st.max()) if len(st) else None,
                     "noise ratio, max": float(nr.max()) if len(nr) else None,
                     "runner-up evidence, min": float(ev2.min()) if len(ev2) else None,
+                    "runner-up 2 log LR, min": float(lr2.min()) if len(lr2) else None,
                     "reported ok": int(sum(r["status"] == "ok" for r in sub)),
                 }
             )

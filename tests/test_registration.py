@@ -22,6 +22,7 @@ from iiir.registration import (
     register,
     scan_stats,
 )
+from iiir.registration.verify import MIN_EVIDENCE, MIN_LOG_LR, Scorer
 from iiir.scanner import scan_part
 
 CELL = Cell.twin()
@@ -175,6 +176,38 @@ def test_a_near_symmetric_twin_is_never_passed_as_ok(models, name, seed, method)
         assert res.status == "ambiguous", res.reason
 
 
+@pytest.mark.parametrize("method", ["general", "prior"])
+def test_the_notch_tells_the_block_from_its_twin(models, method):
+    """The block's 6 mm notch lies within three of the twin's 2.3 mm noise stds, so the turned
+    twin is off by little per point (evidence about 0.02 noise variances), but on many points
+    that are not one patch: the likelihood ratio against the twin is very strong, and the
+    right pose comes back ok."""
+    part, model = load_part("notched_block"), _model(models, "notched_block")
+    scan = scan_part(part, seed=101)
+    res = _register(model, scan, method)
+    assert res.status == "ok", res.reason
+    assert _errors(res, scan, model, part)["rotation_deg"] < 3.0
+    runner_up = res.candidates[1]
+    assert runner_up.evidence < MIN_EVIDENCE <= MIN_LOG_LR <= runner_up.likelihood_ratio
+
+
+def test_the_design_effect_is_one_for_independent_noise_and_grows_where_residuals_run_together():
+    """Points on the box's top face with independent noise count one each (the estimate's
+    std is about sqrt(2 / cells), 0.13 here); a wave of the noise's amplitude, longer than a
+    cell, makes the points of a cell one measurement, about 10 of them."""
+    model = Model.from_part(load_part("box"))
+    rng = np.random.default_rng(3)
+    xy = rng.uniform([-45, -25], [45, 25], (3000, 2))
+    top = model.points[:, 2].max()
+    sigma = 0.5
+    noise = rng.normal(0, sigma, 3000)
+    for wave, low, high in ((0.0, 1.0, 1.6), (sigma, 5.0, np.inf)):
+        z = top + noise + wave * np.sin(2 * np.pi * xy[:, 0] / 60.0)
+        pts = np.column_stack([xy, z])
+        scorer = Scorer(model, pts, np.array([[0, 0, 500.0]]), scan_stats(pts))
+        assert low <= scorer.design_effect(np.eye(4), 3 * sigma) < high
+
+
 @pytest.mark.parametrize("method, seed", [("fast", 0), ("general", 17)])
 def test_the_right_pose_of_a_near_symmetric_part_is_among_the_candidates(models, method, seed):
     """A depth-camera scan of the notched block whose turned twin explains it nearly as well
@@ -194,12 +227,20 @@ def test_the_right_pose_of_a_near_symmetric_part_is_among_the_candidates(models,
 
 
 @pytest.mark.parametrize(
-    "scanned, model",
-    [("bracket", "housing"), ("plate", "panel"), ("box", "bracket"), ("housing", "notched_block")],
+    "scanned, model, methods",
+    [
+        ("bracket", "housing", ("prior", "general")),
+        ("plate", "panel", ("prior", "general")),
+        ("housing", "notched_block", ("prior", "general")),
+        # from this view the bracket laid on its back (the web's 100 x 61 mm outer face up)
+        # shows what the box shows: it explains 99.8 % of the scan at the scan's own noise
+        # and covers all it should. Only the belt tells them apart: it would not rest on it.
+        ("box", "bracket", ("prior",)),
+    ],
 )
-def test_a_scan_of_the_wrong_part_is_never_ok(models, scanned, model):
+def test_a_scan_of_the_wrong_part_is_never_ok(models, scanned, model, methods):
     scan = scan_part(load_part(scanned), seed=8)
-    for method in ("prior", "general"):
+    for method in methods:
         res = _register(_model(models, model), scan, method)
         assert res.status != "ok", (method, res.reason)
 

@@ -262,8 +262,9 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
     times the ambiguity margin of the best (four at most), then the method's
     ``extra`` poses. With ``turns``, the best refined pose's quarter and half
     turns are aligned and the screen's best of them is refined too, unless a
-    contender already reached it. The best is finished on the whole scan; the
-    method's own pose is scored as it is. Returns (candidates, sigma, scorer).
+    contender already reached it. The best, and any contender within
+    ``MIN_EVIDENCE`` of it, is finished on the whole scan; the method's own
+    pose is scored as it is. Returns (candidates, sigma, scorer).
     """
     hypotheses, contenders, own = proposal.hypotheses, proposal.contenders, proposal.own
     screen = pr.scorer(800)
@@ -285,13 +286,27 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
         if twin is not None:
             fine = fine + refine_distinct(pr, [twin], sym, done=fine)
     if pr.model.mesh is not None:
-        best = _best(scorer, fine)
         # the contenders were refined on part of the scan, enough to rank them; the best is
-        # finished on all of it
-        done = refine_surface(pr.model, pr.scan, best, pr.viewpoint, max_points=FINISH_POINTS)[0]
-        fine = [done if T is best else T for T in fine]
+        # finished on all of it, and so are its close rivals: the evidence between two poses
+        # is only fair when both are refined alike
+        before = fine
+        fine = _finish(pr, fine, [_best(scorer, fine)])
+        ranked = scorer.candidates(fine, full=False)[0]
+        close = [c.model2scanner for c in ranked if c.evidence < MIN_EVIDENCE]
+        fine = _finish(pr, fine, [T for T in close if any(T is B for B in before)])
     cands, sigma = scorer.candidates(fine + ([] if own is None else [own]))
     return cands, sigma, scorer
+
+
+def _finish(pr: Problem, poses: list[np.ndarray], which: list[np.ndarray]) -> list[np.ndarray]:
+    """The poses, those of ``which`` refined on the whole scan (up to ``FINISH_POINTS``)."""
+
+    def finished(T):
+        if not any(T is W for W in which):
+            return T
+        return refine_surface(pr.model, pr.scan, T, pr.viewpoint, max_points=FINISH_POINTS)[0]
+
+    return [finished(T) for T in poses]
 
 
 def rests_on_belt(model: Model, model2scanner: np.ndarray, belt2scanner: np.ndarray) -> bool:

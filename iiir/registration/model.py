@@ -116,6 +116,18 @@ class Model:
             return sc.compute_distance(q).numpy().astype(float)
         return self.tree().query(points_in_model)[0]
 
+    def signed_distance(self, points_in_model: np.ndarray) -> np.ndarray:
+        """Signed distance of points to the model surface, positive on the side its normals
+        face (the closest mesh point and its face's normal; the nearest sample's, for clouds)."""
+        sc = self.scene()
+        if sc is not None:
+            q = o3d.core.Tensor(np.ascontiguousarray(points_in_model, dtype=np.float32))
+            near = sc.compute_closest_points(q)
+            on, normal = near["points"].numpy(), near["primitive_normals"].numpy()
+            return np.sum((points_in_model - on) * normal, axis=1)
+        idx = self.tree().query(points_in_model)[1]
+        return np.sum((points_in_model - self.points[idx]) * self.normals[idx], axis=1)
+
     def stable_poses(self):
         if self.part is not None:
             return self.part.stable_poses()

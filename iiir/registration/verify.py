@@ -11,7 +11,8 @@ Every candidate pose is scored the same way, whichever method proposed it:
   violations; only with a known viewpoint);
 - ``cost``: the truncated mean squared scan-to-model residual, and the
   evidence against the pose: its excess over the best pose's, per point, in
-  units of the noise variance.
+  units of the noise variance; times the scan's effective number of
+  independent points, the likelihood ratio against it (``2 log LR``).
 
 The gate is three noise stds, the noise being the larger of what the scan
 says of itself (:func:`iiir.registration.scanstats.scan_stats`) and what the
@@ -31,7 +32,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..frames import apply_transform, invert_transform
-from .model import Model
+from .model import Model, cell_keys
 from .scanstats import ScanStats
 from .steps import subsample
 from .surface import SurfaceObjective, pose_directions
@@ -55,11 +56,18 @@ MAX_SEEN_THROUGH = 0.03
 MAX_NOISE_RATIO = 3.0
 #: With the scanner's noise known, residuals beyond this multiple of it fail the fit.
 MAX_KNOWN_NOISE_RATIO = 2.0
-#: A second pose is as good as the best when the evidence against it, the difference of
-#: their truncated mean squared residuals over sigma^2, is below this. Per point, not
-#: summed over points: neighbouring residuals are not independent (a model that differs
-#: from the part, a refinement in a nearby minimum), so summed evidence overstates.
+#: A method's own pose is clearly worse than the best when the evidence against it, the
+#: difference of their truncated mean squared residuals over sigma^2 per point, reaches this.
 MIN_EVIDENCE = 0.1
+#: A second pose is as good as the best unless the likelihood ratio against it reaches this
+#: (2 log LR: "very strong" evidence on Kass and Raftery's scale, odds above 100 to 1). The
+#: ratio sums the evidence over the scan's effective number of independent points, not over
+#: all points: neighbouring residuals run together where the model differs from the part or
+#: the noise has structure (:meth:`Scorer.design_effect`).
+MIN_LOG_LR = 10.0
+#: Residuals are taken as running together within cells of this share of the model's size
+#: (the size of the smallest feature that tells a near-symmetric part from its twin).
+DESIGN_CELL_SHARE = 0.05
 #: A chosen pose is finished on this many scan points at most, and its std predicted from as
 #: many (the std falls as one over the root of the points).
 FINISH_POINTS = 20000
@@ -81,9 +89,7 @@ class Candidate:
     sigma_mm: float  # robust std of its scan-to-model residuals
     inside: float = float("nan")  # share of scan points inside the model's solid, beyond the gate
     evidence: float = 0.0  # (cost - best cost) / sigma^2: the per-point evidence against it
-    likelihood_ratio: float = (
-        0.0  # n x evidence: 2 log LR against the best, were points independent
-    )
+    likelihood_ratio: float = 0.0  # 2 log LR against the best: evidence x effective points
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -147,6 +153,18 @@ class Scorer:
         vis = visible_samples(self.model, T, self.viewpoint, self.sample_mm)[0]
         return self.tree.query(vis)[0] if len(vis) else np.zeros(0)
 
+    def design_effect(self, T: np.ndarray, gate: float) -> float:
+        """How many scan points count as one independent measurement at pose T (at least 1):
+        the sum of squares of the signed residuals' sums over cells of ``DESIGN_CELL_SHARE``
+        of the model's size, over the sum of their squares. Independent noise gives 1;
+        residuals that run together (a model that differs from the part, structured noise)
+        give more. Residuals are clipped at the gate, so outliers do not count."""
+        p = apply_transform(invert_transform(T), self.points)
+        r = np.clip(self.model.signed_distance(p), -gate, gate)
+        cells = np.floor(p / (DESIGN_CELL_SHARE * self.model.scale_mm)).astype(np.int64)
+        sums = np.bincount(np.unique(cell_keys(cells), return_inverse=True)[1].ravel(), r)
+        return max(1.0, float(np.sum(sums**2) / max(float(np.sum(r**2)), 1e-300)))
+
     def noise(self, poses: list[np.ndarray]) -> tuple[float, float]:
         """(sigma, gate): the noise the gate is built on, from the best-fitting pose's
         residuals and the scan's own (or the scanner's given) noise."""
@@ -159,7 +177,8 @@ class Scorer:
         self, poses: list[np.ndarray], full: bool = True
     ) -> tuple[list[Candidate], float]:
         """Every pose scored, best (lowest cost) first, with the evidence against each; and
-        sigma. ``full`` False (a screen) leaves coverage and free space out (NaN)."""
+        sigma. ``full`` False (a screen) leaves coverage, free space and the likelihood
+        ratio out (NaN)."""
         sigma, gate = self.noise(poses)
         cover = gate + 2.0 * max(self.stats.spacing_mm, 0.5 * self.sample_mm)
         out = []
@@ -195,7 +214,8 @@ class Scorer:
                 )
             )
         out.sort(key=lambda c: c.cost)
-        n, best = len(self.points), out[0].cost
+        best = out[0].cost
+        n = len(self.points) / self.design_effect(out[0].model2scanner, gate) if full else np.nan
         return [
             Candidate(
                 **{
@@ -295,7 +315,8 @@ def decide(
     too little of what the scanner should see, is seen through, or its
     residuals are far above the noise; or a clearly better pose exists.
     Ambiguous: a clearly different pose (not a symmetry of the model) explains
-    the scan as well, or the scan does not pin the pose down. ``refined_sigma_mm`` is the
+    the scan as well (the likelihood ratio against it is below ``MIN_LOG_LR``),
+    or the scan does not pin the pose down. ``refined_sigma_mm`` is the
     residual noise of the best refinement of ``own`` (not a rival of it): where it fits and
     ``own`` does not, the reason says that the pose is near the fit, not that the model
     does not match.
@@ -330,7 +351,11 @@ def decide(
         )
     if own is not best and own.evidence >= MIN_EVIDENCE:
         return "failed", f"a clearly better pose exists (evidence {own.evidence:.2f})"
-    rivals = [c for c in candidates if c is not own and c.evidence - own.evidence < MIN_EVIDENCE]
+    rivals = [
+        c
+        for c in candidates
+        if c is not own and c.likelihood_ratio - own.likelihood_ratio < MIN_LOG_LR
+    ]
     if rivals:
         return "ambiguous", (
             f"{len(rivals) + 1} clearly different poses explain the scan equally well"
