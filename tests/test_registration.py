@@ -23,6 +23,7 @@ from iiir.registration import (
     scan_stats,
 )
 from iiir.registration.verify import MIN_EVIDENCE, MIN_LOG_LR, Scorer
+from iiir.registration.visibility import seen_through
 from iiir.scanner import scan_part
 
 CELL = Cell.twin()
@@ -206,6 +207,26 @@ def test_the_design_effect_is_one_for_independent_noise_and_grows_where_residual
         pts = np.column_stack([xy, z])
         scorer = Scorer(model, pts, np.array([[0, 0, 500.0]]), scan_stats(pts))
         assert low <= scorer.design_effect(np.eye(4), 3 * sigma) < high
+
+
+def test_flying_pixels_at_a_depth_edge_are_not_seen_through():
+    """Points behind the box's top face along rays that pass within a pixel footprint of its
+    edge (a depth camera mixes the two depths there) are not free-space violations; the same
+    points behind the middle of the face are."""
+    model = Model.from_part(load_part("box"))
+    top = model.points[:, 2].max()
+    view = np.array([[0.0, 0.0, top + 500.0]])
+    rng = np.random.default_rng(4)
+    # rays to points just inside the top face's long edge (y = 30), then 20 mm farther
+    at_edge = np.column_stack([rng.uniform(-40, 40, 50), np.full(50, 29.5), np.full(50, top)])
+    middle = np.column_stack([rng.uniform(-40, 40, 50), rng.uniform(-10, 10, 50), np.full(50, top)])
+    for rays_to, flying in ((at_edge, True), (middle, False)):
+        d = rays_to - view
+        behind = view + d * (1 + 20.0 / np.linalg.norm(d, axis=1, keepdims=True))
+        plain = seen_through(model, np.eye(4), behind, view, gate=3.0)
+        edge = seen_through(model, np.eye(4), behind, view, gate=3.0, edge_mm=2.0)
+        assert plain.all()
+        assert not edge.any() if flying else edge.all()
 
 
 @pytest.mark.parametrize("method, seed", [("fast", 0), ("general", 17)])

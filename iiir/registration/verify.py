@@ -54,6 +54,9 @@ MAX_SEEN_THROUGH = 0.03
 #: poses in the labelled study stay below 1.1 on the twins and 2.5 on the real bunny, whose
 #: mesh is a decimated reconstruction of the part: a CAD model differs from the real part.
 MAX_NOISE_RATIO = 3.0
+#: A depth camera's pixels within this many point spacings (pixel footprints) of a depth edge
+#: may mix the two depths (flying pixels): there a point behind the model is not a violation.
+EDGE_SPACINGS = 2.0
 #: With the scanner's noise known, residuals beyond this multiple of it fail the fit.
 MAX_KNOWN_NOISE_RATIO = 2.0
 #: A method's own pose is clearly worse than the best when the evidence against it, the
@@ -196,9 +199,15 @@ class Scorer:
                 # voxels) behind the surface in front, and that lies on the model's surface or
                 # inside its solid: a wrong pose that puts the scan on faces turned away, or a
                 # model that fills space the scanner saw into. Points off the surface outside
-                # the solid (flying pixels at edges) and rays that graze an edge are not.
+                # the solid, rays that graze an edge and rays within two pixel footprints of
+                # one of the posed model's depth edges (flying pixels) are not.
                 hidden = seen_through(
-                    self.model, T, self.points, self.viewpoint, max(gate, 2 * self.voxel)
+                    self.model,
+                    T,
+                    self.points,
+                    self.viewpoint,
+                    max(gate, 2 * self.voxel),
+                    edge_mm=EDGE_SPACINGS * self.stats.spacing_mm,
                 )
                 through = float(np.mean(hidden & (inl | solid)))
             out.append(

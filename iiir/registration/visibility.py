@@ -51,12 +51,39 @@ def visible_samples(
 
 
 def seen_through(
-    model: Model, model2scanner: np.ndarray, scan_points: np.ndarray, viewpoint, gate: float
+    model: Model,
+    model2scanner: np.ndarray,
+    scan_points: np.ndarray,
+    viewpoint,
+    gate: float,
+    edge_mm: float = 0.0,
 ) -> np.ndarray:
     """Scan points that the posed model would hide: the ray from the scanner to the point meets
     the model more than ``gate`` before it (a free-space violation). Mesh models only
-    (all False for a cloud model)."""
-    return _hidden(model, model2scanner, scan_points, viewpoint, gate)[0]
+    (all False for a cloud model).
+
+    With ``edge_mm``, a point whose ray meets the model within ``edge_mm`` of one of the
+    posed model's depth edges (a ray that far to the side misses the model or meets it more
+    than ``gate`` nearer or farther) is not counted: a depth camera's pixels there mix the
+    two depths (flying pixels), which puts them behind the front surface."""
+    hidden, t, rays = _hidden(model, model2scanner, scan_points, viewpoint, gate)
+    if edge_mm > 0 and hidden.any():
+        idx = np.flatnonzero(hidden)
+        origin, d = rays[idx, :3], rays[idx, 3:]
+        front = origin + d * t[idx, None]
+        u = np.cross(d, np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        v = np.cross(d, u)
+        edge = np.zeros(len(idx), bool)
+        sc = model.scene()
+        for side in (u, -u, v, -v):
+            aim = front + edge_mm * side - origin
+            near = np.linalg.norm(aim, axis=1)
+            cast = np.hstack([origin, aim / near[:, None]]).astype(np.float32)
+            t2 = sc.cast_rays(o3d.core.Tensor(cast))["t_hit"].numpy()
+            edge |= ~np.isfinite(t2) | (np.abs(t2 - near) > gate)
+        hidden[idx[edge]] = False
+    return hidden
 
 
 def inside(model: Model, model2scanner: np.ndarray, scan_points: np.ndarray) -> np.ndarray:
@@ -71,9 +98,11 @@ def inside(model: Model, model2scanner: np.ndarray, scan_points: np.ndarray) -> 
 
 
 def _hidden(model, model2scanner, scan_points, viewpoint, gate):
+    """(hidden, the distance to the model's first hit, the rays) along the rays from the
+    viewpoint to the scan points, in the model frame."""
     sc = model.scene()
     if sc is None:
-        return np.zeros(len(scan_points), bool), None
+        return np.zeros(len(scan_points), bool), None, None
     view = views_array(viewpoint).mean(axis=0)
     to_model = invert_transform(model2scanner)
     origin = apply_transform(to_model, view[None])[0]
@@ -82,4 +111,4 @@ def _hidden(model, model2scanner, scan_points, viewpoint, gate):
     dist = np.linalg.norm(ray, axis=1)
     rays = np.hstack([np.broadcast_to(origin, p.shape), ray / dist[:, None]])
     t = sc.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
-    return np.isfinite(t) & (t < dist - gate), dist
+    return np.isfinite(t) & (t < dist - gate), t, rays
