@@ -22,6 +22,7 @@ from iiir.registration import (
     register,
     scan_stats,
 )
+from iiir.registration.scanstats import MIN_GRID_ORDER, grid_order
 from iiir.registration.verify import MIN_EVIDENCE, MIN_LOG_LR, Scorer
 from iiir.registration.visibility import seen_through
 from iiir.scanner import scan_part
@@ -264,6 +265,36 @@ def test_a_scan_of_the_wrong_part_is_never_ok(models, scanned, model, methods):
     for method in methods:
         res = _register(_model(models, model), scan, method)
         assert res.status != "ok", (method, res.reason)
+
+
+def test_a_depth_cameras_pixel_grid_is_seen_from_its_centre_only():
+    """A depth camera's scan in its own frame lies on its pixel rays; moved into another frame,
+    or taken by the stereo twin, it shows no grid from the frame's origin."""
+    part = load_part("plate")
+    scan = depth_scan_part(part, seed=5).points_in_scanner
+    assert grid_order(scan, np.zeros(3)) >= MIN_GRID_ORDER
+    world = make_transform(
+        Rotation.from_euler("xyz", [30, -50, 70], degrees=True), [300, -200, 400]
+    )
+    assert grid_order(apply_transform(world, scan), np.zeros(3)) < MIN_GRID_ORDER
+    assert grid_order(scan_part(part, seed=5).points_in_scanner, np.zeros(3)) < MIN_GRID_ORDER
+
+
+def test_an_exported_scan_whose_origin_looks_like_a_camera_registers(models):
+    """A depth-camera scan exported into a world frame whose origin could have seen it (one
+    surface per ray, surfaces facing it): taken for the viewpoint, the origin sees through
+    the right pose. The scan shows no pixel grid from it, so the origin is given up and the
+    viewpoint taken from the surfaces. In the camera's own frame the origin stands, and a
+    wrong model that it sees through stays failed."""
+    plate = _model(models, "plate")
+    ls = next(iter(evaluation.depth_scans(["plate"], [15])))
+    res = register(plate, ls.points)
+    assert res.status == "ok" and "no pixel grid" in res.viewpoint["source"], res.reason
+    e = pose_errors(res.model2scanner, ls.truth, plate, ls.target)
+    assert e["rotation_deg"] < 1.0 and e["target_mm"] < 1.0, e
+    wrong = next(iter(evaluation.wrong_model_scans([("housing", "bracket")], [2])))
+    res = register(_model(models, "bracket"), wrong.points)
+    assert res.status == "failed" and res.viewpoint["source"] == "the scan frame's origin"
 
 
 def test_the_papers_pipeline_is_graded_not_trusted(models):

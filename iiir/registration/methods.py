@@ -39,13 +39,23 @@ from ..frames import (
 from .model import Model
 from .native import quiet_open3d
 from .result import RegistrationResult
-from .scanstats import ESTIMATED, ScanStats, estimate_viewpoint, scan_spacing, scan_stats
+from .scanstats import (
+    ESTIMATED,
+    MIN_GRID_ORDER,
+    ORIGIN,
+    ScanStats,
+    estimate_viewpoint,
+    grid_order,
+    scan_spacing,
+    scan_stats,
+)
 from .search import align_batch, belt_hypotheses, global_hypotheses
 from .steps import auto_voxel, clean_scan, fgr, paper_pipeline, refine_icp
 from .surface import LOOSE_SHARE, refine_surface
 from .symmetry import Symmetries, canonical, model_symmetries
 from .verify import (
     FINISH_POINTS,
+    MAX_SEEN_THROUGH,
     MIN_EVIDENCE,
     Candidate,
     Scorer,
@@ -406,6 +416,13 @@ def register(
         views, view_info = _viewpoints(viewpoint, clean)
         pr = Problem(model, clean, views, voxel, seed, stats, belt2scanner, noise_mm)
         result, view_info = _solve(pr, method, sym, view_info)
+        if _origin_sees_through(result, view_info, clean):
+            # the origin was only assumed to be the scanner, and nothing in the scan confirms
+            # it: the scan was exported into another frame. Its surfaces give the viewpoint.
+            views, other = _viewpoints(None, clean, origin=False)
+            again, other = _solve(replace(pr, viewpoint=views), method, sym, other)
+            if again["status"] != "failed":
+                result, view_info = again, {**other, "source": other["source"] + _NOT_ORIGIN}
     seconds = time.perf_counter() - start
     extra = {
         "symmetries": sym.to_dict(),
@@ -416,6 +433,25 @@ def register(
         "warnings": messages,
     }
     return RegistrationResult(**{**result, **extra})
+
+
+#: Said of a viewpoint taken from the surfaces after the scan frame's origin was given up.
+_NOT_ORIGIN = (
+    f" ({ORIGIN} would see through the posed model, and the scan shows no pixel grid from it)"
+)
+
+
+def _origin_sees_through(result: dict, view_info: dict, scan: np.ndarray) -> bool:
+    """Whether a result failed only because its pose is seen through from the scan frame's
+    origin, taken for the viewpoint without confirmation: the scan holds no pixel grid seen
+    from the origin (:func:`~iiir.registration.scanstats.grid_order`), as a depth camera's
+    scan in its own frame does. A confirmed origin stands: then the pose is wrong."""
+    return (
+        view_info["source"] == ORIGIN
+        and result["status"] == "failed"
+        and result["candidates"][0].seen_through > MAX_SEEN_THROUGH
+        and grid_order(scan, np.zeros(3)) < MIN_GRID_ORDER
+    )
 
 
 def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):

@@ -214,6 +214,34 @@ def depth_conflicts(points: np.ndarray, viewpoint: np.ndarray, spacing: float) -
 MAX_DEPTH_CONFLICTS = 0.1
 
 
+def grid_order(points: np.ndarray, viewpoint: np.ndarray) -> float:
+    """How strongly the scan lies on a pixel grid seen from a viewpoint: the four-fold order
+    ``|mean(exp(4 i theta))|`` of the directions theta from each point to its nearest
+    neighbour, on the viewpoint's image plane.
+
+    A depth camera's scan, seen from the camera's centre, lies on its pixel rays: the
+    neighbours of a point are the pixels beside it, along the image axes, and the order is
+    high (about 0.6 with a sixth of a pixel of lateral noise). Seen from anywhere else, or
+    from a scanner that samples no grid, the directions spread and the order is low (below
+    0.1 for most)."""
+    rel = np.asarray(points, dtype=float) - viewpoint
+    d = rel / np.linalg.norm(rel, axis=1, keepdims=True)
+    axis = d.mean(axis=0)
+    axis /= np.linalg.norm(axis)
+    a = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    front = d @ axis
+    uv = np.column_stack([(d @ a) / front, (d @ np.cross(axis, a)) / front])
+    nn = cKDTree(uv).query(uv, k=2)[1][:, 1]
+    off = uv[nn] - uv
+    return float(abs(np.mean(np.exp(4j * np.arctan2(off[:, 1], off[:, 0])))))
+
+
+#: From a depth camera's own centre its scan's grid order is above this (notebook 02's
+#: depth-camera twin: 0.57 to 0.66); from elsewhere it lies below (0.01 to 0.41).
+MIN_GRID_ORDER = 0.5
+
+
 ORIGIN = "the scan frame's origin"
 ESTIMATED = "estimated from the scan's surfaces"
 
