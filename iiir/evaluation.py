@@ -48,6 +48,7 @@ from .registration import (
 )
 from .registration.scanstats import estimate_viewpoint, scan_spacing
 from .registration.steps import auto_voxel, clean_scan
+from .registration.verify import MIN_LOG_LR
 from .scanner import ScannerModel, scan_part
 
 #: A pose is right within these of the reference (the issue's real-data criterion).
@@ -493,7 +494,7 @@ def registration_records(summary: list[dict], rows: list[dict]) -> list[dict[str
     )
     rec.append(
         {
-            "quantity": "status thresholds (fitness, coverage, free space, noise ratio, evidence)",
+            "quantity": "status thresholds (fitness, coverage, free space, noise ratio)",
             "kind": "fitted",
             "unit": "",
             "paper": None,
@@ -502,6 +503,18 @@ def registration_records(summary: list[dict], rows: list[dict]) -> list[dict[str
             "note": "fitted to the labelled study of notebook 02 (twin, depth camera, bunny, "
             "wrong models) so that no wrong pose of the right model is ok and right poses are; "
             "the rows above count what is left",
+        }
+    )
+    rec.append(
+        {
+            "quantity": "a rival pose told apart: 2 log LR at least",
+            "kind": "input",
+            "unit": "",
+            "paper": None,
+            "reproduced": None,
+            "improved": MIN_LOG_LR,
+            "note": "'very strong' evidence on Kass and Raftery's scale, over the scan's "
+            "effective number of independent points (not fitted to the study)",
         }
     )
     return rec

@@ -399,7 +399,10 @@ def register(
         the ``prior`` method uses it. There is no default belt.
     viewpoint : the scanner's optical centre in the scan's frame, or the (K, 3) centres of
         its cameras (a surface counts as visible when all of them see it); estimated from
-        the scan when None (:func:`iiir.registration.scanstats.estimate_viewpoint`)
+        the scan when None (:func:`iiir.registration.scanstats.estimate_viewpoint`): the
+        scan frame's origin when it can have seen the scan, given up for the surfaces'
+        estimate when it would see through the best pose and the scan shows no pixel grid
+        from it
     noise_mm : the scanner's per-point noise std where the part lies, when known (a cell's
         scanner model); unknown (None), it is estimated from the scan itself
     """
@@ -442,10 +445,10 @@ _NOT_ORIGIN = (
 
 
 def _origin_sees_through(result: dict, view_info: dict, scan: np.ndarray) -> bool:
-    """Whether a result failed only because its pose is seen through from the scan frame's
-    origin, taken for the viewpoint without confirmation: the scan holds no pixel grid seen
-    from the origin (:func:`~iiir.registration.scanstats.grid_order`), as a depth camera's
-    scan in its own frame does. A confirmed origin stands: then the pose is wrong."""
+    """Whether a result failed with its pose seen through from the scan frame's origin, which
+    was taken for the viewpoint without confirmation: the scan shows no pixel grid from the
+    origin (:func:`~iiir.registration.scanstats.grid_order`), as a depth camera's scan in its
+    own frame does. A confirmed origin stands: then the pose or the model is wrong."""
     return (
         view_info["source"] == ORIGIN
         and result["status"] == "failed"
