@@ -131,6 +131,14 @@ def angles_from_normal(n: ArrayLike) -> tuple[float, float]:
     return float(np.degrees(np.arctan2(v[1], v[0]))), float(np.degrees(np.arcsin(v[2])))
 
 
+def perpendicular(v: ArrayLike) -> np.ndarray:
+    """Unit vectors normal to unit vectors (3,) or (N, 3): each crossed with the x axis, or
+    with the y axis where it lies near x."""
+    v = np.asarray(v, dtype=float)
+    a = np.cross(v, np.where(np.abs(v[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
+    return a / np.linalg.norm(a, axis=-1, keepdims=True)
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrices [v]_x of (..., 3) vectors: ``skew(a) @ b == np.cross(a, b)``."""
     v = np.asarray(v, dtype=float)

@@ -10,7 +10,7 @@ from iiir import evaluation
 from iiir.cell import Belt, Cell
 from iiir.depthcam import depth_scan_part
 from iiir.frames import apply_transform, make_transform
-from iiir.parts import load_part
+from iiir.parts import list_parts, load_part
 from iiir.registration import (
     Model,
     carry_normal,
@@ -196,7 +196,7 @@ def test_the_notch_tells_the_block_from_its_twin(models, method):
 def test_the_design_effect_is_one_for_independent_noise_and_grows_where_residuals_run_together():
     """Points on the box's top face with independent noise count one each (the estimate's
     std is about sqrt(2 / cells), 0.13 here); a wave of the noise's amplitude, longer than a
-    cell, makes the points of a cell one measurement, about 10 of them."""
+    cell, makes its points run together: several of them count as one."""
     model = Model.from_part(load_part("box"))
     rng = np.random.default_rng(3)
     xy = rng.uniform([-45, -25], [45, 25], (3000, 2))
@@ -254,10 +254,6 @@ def test_the_right_pose_of_a_near_symmetric_part_is_among_the_candidates(models,
         ("bracket", "housing", ("prior", "general")),
         ("plate", "panel", ("prior", "general")),
         ("housing", "notched_block", ("prior", "general")),
-        # from this view the bracket laid on its back (the web's 100 x 61 mm outer face up)
-        # shows what the box shows: it explains 99.8 % of the scan at the scan's own noise
-        # and covers all it should. Only the belt tells them apart: it would not rest on it.
-        ("box", "bracket", ("prior",)),
     ],
 )
 def test_a_scan_of_the_wrong_part_is_never_ok(models, scanned, model, methods):
@@ -267,17 +263,20 @@ def test_a_scan_of_the_wrong_part_is_never_ok(models, scanned, model, methods):
         assert res.status != "ok", (method, res.reason)
 
 
-def test_a_depth_cameras_pixel_grid_is_seen_from_its_centre_only():
+@pytest.mark.parametrize("name", list_parts())
+def test_a_depth_cameras_pixel_grid_is_seen_from_its_centre_only(name):
     """A depth camera's scan in its own frame lies on its pixel rays; moved into another frame,
     or taken by the stereo twin, it shows no grid from the frame's origin."""
-    part = load_part("plate")
-    scan = depth_scan_part(part, seed=5).points_in_scanner
-    assert grid_order(scan, np.zeros(3)) >= MIN_GRID_ORDER
-    world = make_transform(
-        Rotation.from_euler("xyz", [30, -50, 70], degrees=True), [300, -200, 400]
-    )
-    assert grid_order(apply_transform(world, scan), np.zeros(3)) < MIN_GRID_ORDER
-    assert grid_order(scan_part(part, seed=5).points_in_scanner, np.zeros(3)) < MIN_GRID_ORDER
+    part = load_part(name)
+    rng = np.random.default_rng(sum(map(ord, name)))
+    for seed in (5, 6):
+        scan = depth_scan_part(part, seed=seed).points_in_scanner
+        assert grid_order(scan, np.zeros(3)) >= MIN_GRID_ORDER
+        turn = Rotation.random(random_state=rng)
+        world = make_transform(turn, rng.uniform(-500, 500, 3))
+        assert grid_order(apply_transform(world, scan), np.zeros(3)) < MIN_GRID_ORDER
+        stereo = scan_part(part, seed=seed).points_in_scanner
+        assert grid_order(stereo, np.zeros(3)) < MIN_GRID_ORDER
 
 
 def test_an_exported_scan_whose_origin_looks_like_a_camera_registers(models):
@@ -295,6 +294,19 @@ def test_an_exported_scan_whose_origin_looks_like_a_camera_registers(models):
     wrong = next(iter(evaluation.wrong_model_scans([("housing", "bracket")], [2])))
     res = register(_model(models, "bracket"), wrong.points)
     assert res.status == "failed" and res.viewpoint["source"] == "the scan frame's origin"
+
+
+def test_a_wrong_model_that_explains_the_scan_is_told_apart_by_the_belt_alone(models):
+    """From this view the bracket laid on its back (the web's 100 x 61 mm outer face up) shows
+    what the box shows: without the belt it explains the box's scan at the scan's own noise
+    and covers all it should, so no status rule can fail it. The belt prior does: the bracket
+    would not rest on the belt there."""
+    scan = scan_part(load_part("box"), seed=8)
+    bracket = _model(models, "bracket")
+    res = _register(bracket, scan, "general")
+    assert res.fitness >= 0.99 and res.coverage >= 0.99
+    assert res.candidates[0].sigma_mm <= 1.1 * res.scan["noise_mm"]
+    assert _register(bracket, scan, "prior").status != "ok"
 
 
 def test_the_papers_pipeline_is_graded_not_trusted(models):

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
+from ..frames import perpendicular
 from .model import cell_keys
 
 #: Neighbours of the local plane fits.
@@ -178,6 +179,22 @@ def scan_normals(points: np.ndarray, k: int = K_LOCAL) -> np.ndarray:
     return np.linalg.eigh(C)[1][:, :, 0]
 
 
+def _image_plane(points: np.ndarray, viewpoint: np.ndarray):
+    """(uv, depth, front): the points on the image plane of a camera at the viewpoint that
+    looks at their mean direction, their distances to it, and the cosines of their rays to
+    its axis (uv is meaningless where a cosine is not positive)."""
+    rel = np.asarray(points, dtype=float) - viewpoint
+    depth = np.linalg.norm(rel, axis=1)
+    u = rel / depth[:, None]
+    axis = u.mean(axis=0)
+    axis /= np.linalg.norm(axis)
+    a = perpendicular(axis)
+    front = u @ axis
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = np.stack([(u @ a) / front, (u @ np.cross(axis, a)) / front], axis=1)
+    return uv, depth, front
+
+
 def depth_conflicts(points: np.ndarray, viewpoint: np.ndarray, spacing: float) -> float:
     """How far a viewpoint is from one that can have taken this scan: the share of occupied
     image cells, seen from it, that hold points at clearly different depths.
@@ -188,19 +205,11 @@ def depth_conflicts(points: np.ndarray, viewpoint: np.ndarray, spacing: float) -
     the scan's depth); a cell conflicts when its depths spread by more than ten
     spacings (a steep surface seen at 80 deg spreads by about five).
     """
-    rel = points - viewpoint
-    depth = np.linalg.norm(rel, axis=1)
-    u = rel / depth[:, None]
-    axis = u.mean(axis=0)
-    axis /= np.linalg.norm(axis)
-    a = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(axis, a)
-    front = u @ axis
+    uv, depth, front = _image_plane(points, viewpoint)
     if np.min(front) <= 0.05:
         return 1.0  # the scan surrounds the point: not a viewpoint
     cell = 2.0 * spacing / float(np.median(depth))
-    key = np.floor(np.stack([(u @ a) / front, (u @ b) / front], axis=1) / cell).astype(np.int64)
+    key = np.floor(uv / cell).astype(np.int64)
     _, inverse = np.unique(cell_keys(key), return_inverse=True)
     lo = np.full(inverse.max() + 1, np.inf)
     hi = np.full(inverse.max() + 1, -np.inf)
@@ -221,24 +230,18 @@ def grid_order(points: np.ndarray, viewpoint: np.ndarray) -> float:
 
     A depth camera's scan, seen from the camera's centre, lies on its pixel rays: the
     neighbours of a point are the pixels beside it, along the image axes, and the order is
-    high (about 0.6 with a sixth of a pixel of lateral noise). Seen from anywhere else, or
-    from a scanner that samples no grid, the directions spread and the order is low (below
-    0.1 for most)."""
-    rel = np.asarray(points, dtype=float) - viewpoint
-    d = rel / np.linalg.norm(rel, axis=1, keepdims=True)
-    axis = d.mean(axis=0)
-    axis /= np.linalg.norm(axis)
-    a = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-    a /= np.linalg.norm(a)
-    front = d @ axis
-    uv = np.column_stack([(d @ a) / front, (d @ np.cross(axis, a)) / front])
+    high. Seen from anywhere else, or from a scanner that samples no grid, the directions
+    spread and the order is low."""
+    uv = _image_plane(points, viewpoint)[0]
     nn = cKDTree(uv).query(uv, k=2)[1][:, 1]
     off = uv[nn] - uv
     return float(abs(np.mean(np.exp(4j * np.arctan2(off[:, 1], off[:, 0])))))
 
 
-#: From a depth camera's own centre its scan's grid order is above this (notebook 02's
-#: depth-camera twin: 0.57 to 0.66); from elsewhere it lies below (0.01 to 0.41).
+#: From a depth camera's own centre its scan's grid order is above this, from elsewhere
+#: below: the depth-camera twin's scans of every library part, whose pixels carry a sixth of
+#: a pixel of lateral noise, in its own frame and moved into others, and the stereo twin's
+#: (tests/test_registration.py).
 MIN_GRID_ORDER = 0.5
 
 
@@ -288,8 +291,7 @@ def estimate_viewpoint(
     kappa = -np.linalg.lstsq(A, h, rcond=None)[0][1]
     if kappa < 0:
         axis = -axis
-    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
+    e1 = perpendicular(axis)
     e2 = np.cross(axis, e1)
     best, best_grazing = axis, np.inf
     for tilt in np.radians([0.0, 10.0, 20.0, 30.0, 40.0]):

@@ -30,7 +30,7 @@ import open3d as o3d
 from scipy.ndimage import distance_transform_edt, map_coordinates
 from scipy.spatial.transform import Rotation
 
-from ..frames import apply_transform, invert_transform, make_transform
+from ..frames import apply_transform, invert_transform, make_transform, perpendicular, skew
 from .model import Model
 
 #: View directions of the global search and rolls about the scan's viewing axis.
@@ -167,8 +167,7 @@ def visible_from(model: Model, pts: np.ndarray, nrm: np.ndarray, v: np.ndarray) 
         return idx[~np.isfinite(t)]
     # a cloud model: an orthographic z-buffer on a grid of ~2 sample spacings
     cell = 2.0 * model.spacing_mm
-    a = np.cross(v, [1.0, 0.0, 0.0] if abs(v[0]) < 0.9 else [0.0, 1.0, 0.0])
-    a /= np.linalg.norm(a)
+    a = perpendicular(v)
     b = np.cross(v, a)
     P = pts[idx]
     key = np.floor(np.stack([P @ a, P @ b], axis=1) / cell).astype(np.int64)
@@ -201,15 +200,11 @@ def model_views(model: Model, spacing: float) -> list[View]:
 def _turns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(n, 3, 3): the smallest rotations taking the unit vectors a (n, 3) onto the unit vector
     b (Rodrigues); a half turn about an axis normal to a where a is opposite b."""
-    v, c = np.cross(a, b), a @ b
-    K = np.zeros((len(a), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    K, c = skew(np.cross(a, b)), a @ b
     opposite = c < -1 + 1e-9
     R = np.eye(3) + K + K @ K / np.where(opposite, 1.0, 1.0 + c)[:, None, None]
-    for i in np.flatnonzero(opposite):
-        n = np.cross(a[i], [1.0, 0.0, 0.0] if abs(a[i, 0]) < 0.9 else [0.0, 1.0, 0.0])
-        R[i] = Rotation.from_rotvec(np.pi * n / np.linalg.norm(n)).as_matrix()
+    if opposite.any():
+        R[opposite] = Rotation.from_rotvec(np.pi * perpendicular(a[opposite])).as_matrix()
     return R
 
 
@@ -306,8 +301,7 @@ def align_batch(
         if planar is not None:
             n = planar / np.linalg.norm(planar, axis=1, keepdims=True)
             # free directions: rotation about n, translations orthogonal to n
-            a = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
-            a /= np.linalg.norm(a, axis=1, keepdims=True)
+            a = perpendicular(n)
             b = np.cross(n, a)
             B = np.zeros((len(n), 6, 3))
             B[:, :3, 0] = n

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import open3d as o3d
 
-from ..frames import apply_transform, invert_transform
+from ..frames import apply_transform, invert_transform, perpendicular
 from .model import Model
 from .steps import to_cloud, views_array
 
@@ -71,8 +71,7 @@ def seen_through(
         idx = np.flatnonzero(hidden)
         origin, d = rays[idx, :3], rays[idx, 3:]
         front = origin + d * t[idx, None]
-        u = np.cross(d, np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        u = perpendicular(d)
         v = np.cross(d, u)
         edge = np.zeros(len(idx), bool)
         sc = model.scene()
