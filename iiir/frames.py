@@ -139,6 +139,18 @@ def perpendicular(v: ArrayLike) -> np.ndarray:
     return a / np.linalg.norm(a, axis=-1, keepdims=True)
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (..., 3) arrays, without its axis handling (several times faster on
+    the many small arrays of the registration's inner loops)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrices [v]_x of (..., 3) vectors: ``skew(a) @ b == np.cross(a, b)``."""
     v = np.asarray(v, dtype=float)

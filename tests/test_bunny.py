@@ -1,9 +1,12 @@
 """Real data: the Stanford bunny's range scans registered to its mesh, against the reference."""
 
 import numpy as np
+import open3d as o3d
 import pytest
+from scipy.spatial.transform import Rotation
 
-from iiir.datasets import load_bunny
+from iiir.datasets import BUNNY_DIR, load_bunny
+from iiir.frames import make_transform
 from iiir.registration import Model, pose_errors, register
 
 
@@ -27,3 +30,53 @@ def test_bunny_reference_convention():
     assert np.median(model.distance(p)) < 0.3
     with pytest.raises(ValueError, match="unknown bunny scan"):
         load_bunny("bun999")
+
+
+def _render(V, F, model2camera, noise_mm, seed, pixel_mm=0.5, distance_mm=700.0):
+    """A range image of a mesh: rays from the camera's centre on a pixel grid of ``pixel_mm``
+    at the mesh, Gaussian noise along the rays, no return from surfaces steeper than 75 deg."""
+    scene = o3d.t.geometry.RaycastingScene()
+    Vc = V @ model2camera[:3, :3].T + model2camera[:3, 3]
+    scene.add_triangles(
+        o3d.core.Tensor(Vc.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32))
+    )
+    u, v = np.meshgrid(np.arange(-200, 201), np.arange(-200, 201))
+    d = np.stack([u * pixel_mm / distance_mm, v * pixel_mm / distance_mm, np.ones(u.shape)], -1)
+    d = d.reshape(-1, 3) / np.linalg.norm(d.reshape(-1, 3), axis=1, keepdims=True)
+    hit = scene.cast_rays(o3d.core.Tensor(np.hstack([np.zeros_like(d), d]).astype(np.float32)))
+    t, n = hit["t_hit"].numpy(), hit["primitive_normals"].numpy()
+    ok = np.isfinite(t) & (np.abs(np.sum(n * d, axis=1)) > np.cos(np.radians(75.0)))
+    rng = np.random.default_rng(seed)
+    return d[ok] * (t[ok] + rng.normal(0.0, noise_mm, ok.sum()))[:, None]
+
+
+# turntable steps about the bunny's up axis (y), the top and the chin: the sides the two
+# bundled real scans (bun000, bun045) do not show
+OTHER_SIDES = {
+    "090": ("y", 90.0),
+    "180": ("y", 180.0),
+    "270": ("y", 270.0),
+    "315": ("y", 315.0),
+    "top": ("x", 90.0),
+    "chin": ("x", -60.0),
+}
+
+
+@pytest.mark.parametrize("side", list(OTHER_SIDES))
+def test_the_bunny_seen_from_its_other_sides_registers(side):
+    """Views the bundled scans do not hold, with a surface that is not the model's: the coarser
+    reconstruction (res3) rendered as a range image with 0.2 mm noise, registered to the res2
+    model with no viewpoint given. The pose comes back ok to well within the scan's noise
+    over its extent (one-off: 0.03 to 0.26 deg and 0.17 to 0.24 mm)."""
+    b = load_bunny("bun000")
+    model = Model.from_mesh("bunny", b.mesh_vertices, b.mesh_triangles)
+    coarse = o3d.io.read_triangle_mesh(str(BUNNY_DIR / "bun_zipper_res3.ply"))
+    V, F = np.asarray(coarse.vertices) * 1000.0, np.asarray(coarse.triangles)
+    axis, angle = OTHER_SIDES[side]
+    R = np.diag([1.0, -1.0, -1.0]) @ Rotation.from_euler(axis, angle, degrees=True).as_matrix()
+    truth = make_transform(R, [0.0, 0.0, 700.0] - R @ V.mean(axis=0))
+    scan = _render(V, F, truth, 0.2, seed=len(side))
+    res = register(model, scan)
+    assert res.status == "ok", res.reason
+    e = pose_errors(res.model2scanner, truth, model)
+    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 1.0

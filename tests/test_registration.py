@@ -296,6 +296,33 @@ def test_an_exported_scan_whose_origin_looks_like_a_camera_registers(models):
     assert res.status == "failed" and res.viewpoint["source"] == "the scan frame's origin"
 
 
+def test_an_estimated_viewpoint_is_tried_from_both_sides(models):
+    """A depth-camera scan of the box exported into a world frame: the viewpoint comes from
+    the surfaces, and which side of them the scanner stood on is a guess. The search ranks
+    first a pose on the wrong side (the box behind its top face as seen from below, 40 mm
+    off); settled from its own side, the right pose fits the scan more closely and is
+    taken."""
+    box = _model(models, "box")
+    ls = next(iter(evaluation.depth_scans(["box"], [16])))
+    res = register(box, ls.points)
+    assert res.viewpoint["source"].startswith("estimated") and res.status == "ok", res.reason
+    e = pose_errors(res.model2scanner, ls.truth, box, ls.target, model_symmetries(box))
+    assert e["rotation_deg"] < 2.0 and e["target_mm"] < 2.0, e
+
+
+def test_every_turned_twin_of_a_nearly_box_symmetric_part_is_scored(models):
+    """A depth-camera scan of the notched block (exported, viewpoint from the surfaces) where
+    the search finds only half-turned twins. The best twin's first turn is the other twin,
+    which explains the scan as well; so its next turn, the right pose, is refined too. The
+    notch then tells it from both twins, and it comes back ok."""
+    block = _model(models, "notched_block")
+    ls = next(iter(evaluation.depth_scans(["notched_block"], [22])))
+    res = register(block, ls.points)
+    assert res.status == "ok", res.reason
+    e = pose_errors(res.model2scanner, ls.truth, block, ls.target, model_symmetries(block))
+    assert e["rotation_deg"] < 2.0 and e["target_mm"] < 2.0, e
+
+
 def test_a_wrong_model_that_explains_the_scan_is_told_apart_by_the_belt_alone(models):
     """From this view the bracket laid on its back (the web's 100 x 61 mm outer face up) shows
     what the box shows: without the belt it explains the box's scan at the scan's own noise
@@ -443,3 +470,30 @@ def test_bad_registration_inputs(models):
         register(model, pts * 100, viewpoint=[1e300, 0.0, 0.0])
     with pytest.raises(ValueError, match="viewpoint"):
         register(model, pts * 100, viewpoint=[np.nan, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("units_per_mm", [0.001, 1000.0])
+def test_the_units_do_not_matter(units_per_mm):
+    """The same depth-camera scans and models in metres and in micrometres: the same status
+    and, for mesh models, the same pose once scaled back (run-to-run threading noise aside).
+    Every length the methods use is a share of the model or of the scan; none is a
+    millimetre. A cloud model (samples, no mesh: its principal axes come from sparse samples)
+    is refined by Open3D's ICP, whose own tolerances are not quite free of units: its pose is
+    held to the truth, within the accuracy of the other depth-camera tests."""
+    s = np.diag([units_per_mm] * 3 + [1.0])
+    for name, seed, mesh in (("plate", 0, True), ("notched_block", 0, True), ("bracket", 1, False)):
+        ls = next(evaluation.depth_scans([name], [seed], world_share=0.5))
+        part = load_part(name)
+        if mesh:
+            mm = Model.from_mesh(name, part.vertices, part.triangles)
+            scaled = Model.from_mesh(name, part.vertices * units_per_mm, part.triangles)
+        else:
+            pts, nrm = part.surface_samples(1.5)
+            mm, scaled = Model(name, pts, nrm), Model(name, pts * units_per_mm, nrm)
+        a = register(mm, ls.points, seed=1)
+        b = register(scaled, ls.points * units_per_mm, seed=1)
+        assert a.status == b.status == "ok", (name, a.reason, b.reason)
+        back = np.linalg.inv(s) @ b.model2scanner @ s
+        e = pose_errors(back, a.model2scanner if mesh else ls.truth, mm)
+        bound = 0.1 if mesh else 1.0
+        assert e["rotation_deg"] < bound and e["translation_mm"] < bound, (name, e)

@@ -78,6 +78,9 @@ CONTENDER_POINTS = 1500
 #: A method's own pose counts as its refinement's only within this share of the model's
 #: size; farther, a clearly better refinement grades it ``failed`` (right basin, imprecise).
 SAME_POSE_SHARE = 0.007
+#: At most this many turned twins of the best pose are refined (the half turns about the
+#: three axes of a nearly box-symmetric part).
+MAX_TURNS = 3
 
 
 @dataclass(frozen=True)
@@ -117,6 +120,9 @@ class Proposal:
     extra: tuple[np.ndarray, ...] = ()  # the method's own poses: refined beside the contenders
     turns: bool = False  # also refine the answer's turned twin (a near-symmetric part's)
     viewpoint: np.ndarray | None = None  # the viewpoint the method settled on, if it chose one
+    # with the viewpoint estimated: the other side's viewpoint and hypotheses, settled too when
+    # they come close on the screen (see _solve)
+    other_side: tuple[np.ndarray, list[np.ndarray]] | None = None
 
 
 def principal_turns(model: Model, angles=(90.0, 180.0, 270.0, -20.0, -10.0, 10.0, 20.0)):
@@ -127,7 +133,7 @@ def principal_turns(model: Model, angles=(90.0, 180.0, 270.0, -20.0, -10.0, 10.0
     if model.mesh is not None:
         axes = np.eye(3)
     else:
-        _, _, axes = np.linalg.svd(model.coverage_samples(4.0)[0] - c, full_matrices=False)
+        _, _, axes = np.linalg.svd(model.pose_samples() - c, full_matrices=False)
     turns = []
     for axis in axes:
         for angle in angles:
@@ -145,15 +151,21 @@ def _turned(pr: Problem, T: np.ndarray) -> list[np.ndarray]:
 
 def _general(pr: Problem) -> Proposal:
     if pr.view_known:
-        views = [pr.viewpoint.mean(axis=0)]
-    else:
-        # the estimate's side of the scan is a guess: sweep from both sides of its axis
-        c = pr.scan.mean(axis=0)
-        v = pr.viewpoint.mean(axis=0)
-        views = [v, 2 * c - v]
+        hyps, _ = global_hypotheses(
+            pr.model, pr.scan, [pr.viewpoint.mean(axis=0)], pr.voxel, 8, pr.seed
+        )
+        return Proposal(hyps, turns=True)
+    # the estimate's side of the scan is a guess: sweep from both sides of its axis; the
+    # refinement casts rays from the viewpoint, so each side's hypotheses are settled from
+    # their own side
+    c = pr.scan.mean(axis=0)
+    v = pr.viewpoint.mean(axis=0)
+    views = [v, 2 * c - v]
     hyps, which = global_hypotheses(pr.model, pr.scan, views, pr.voxel, 8, pr.seed)
-    viewpoint = None if pr.view_known else views[which[0]][None]
-    return Proposal(hyps, turns=True, viewpoint=viewpoint)
+    side = [[T for T, k in zip(hyps, which, strict=True) if k == j] for j in (0, 1)]
+    first = which[0]
+    other = (views[1 - first][None], side[1 - first]) if side[1 - first] else None
+    return Proposal(side[first], turns=True, viewpoint=views[first][None], other_side=other)
 
 
 def _with_rivals(pr: Problem, hypotheses: list[np.ndarray], own=None) -> Proposal:
@@ -256,13 +268,23 @@ def _distinct(pr: Problem, T: np.ndarray, poses: list[np.ndarray], sym: Symmetri
     return all(symmetric_distance(pr.model, T, P, sym) > same for P in poses)
 
 
-def _twin(pr: Problem, screen: Scorer, T: np.ndarray, poses: list[np.ndarray], sym: Symmetries):
-    """The quarter or half turn of T (aligned) that the screen ranks best among those that are
-    other answers than all of the poses; None when every turn is one of them."""
-    ranked, _ = screen.candidates(_turned(pr, T), full=False)
-    return next(
-        (c.model2scanner for c in ranked if _distinct(pr, c.model2scanner, poses, sym)), None
-    )
+def _twins(pr: Problem, screen: Scorer, scorer: Scorer, fine: list[np.ndarray], sym: Symmetries):
+    """The poses and the best one's quarter and half turns (aligned), refined in the order
+    the screen ranks them, leaving out any that is the same answer as one of the poses: the
+    first always, each next one while the last one refined comes within three times the
+    ambiguity margin of the best (``MAX_TURNS`` at most). A near-symmetric part's turns all
+    explain the scan about equally well and the right pose may be any of them; a part
+    without such twins stops after one."""
+    ranked, _ = screen.candidates(_turned(pr, _best(scorer, fine)), full=False)
+    for k, c in enumerate(c for c in ranked if _distinct(pr, c.model2scanner, fine, sym)):
+        new = refine_distinct(pr, [c.model2scanner], sym, done=fine)
+        fine = fine + new
+        if k + 1 == MAX_TURNS or not new:
+            break
+        evidence = {id(d.model2scanner): d.evidence for d in scorer.candidates(fine, False)[0]}
+        if evidence[id(new[0])] >= 3 * MIN_EVIDENCE:
+            break
+    return fine
 
 
 def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Scorer]:
@@ -271,8 +293,8 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
     Contenders are the ``contenders`` best on the screen and any within three
     times the ambiguity margin of the best (four at most), then the method's
     ``extra`` poses. With ``turns``, the best refined pose's quarter and half
-    turns are aligned and the screen's best of them is refined too, unless a
-    contender already reached it. The best, and any contender within
+    turns are aligned and refined too (:func:`_twins`), unless a contender
+    already reached them. The best, and any contender within
     ``MIN_EVIDENCE`` of it, is finished on the whole scan; the method's own
     pose is scored as it is. Returns (candidates, sigma, scorer).
     """
@@ -290,11 +312,10 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
     fine = refine_distinct(pr, close + list(proposal.extra), sym)
     scorer = pr.scorer()
     if proposal.turns:
-        # the refined answer's turned twin is refined too, unless a contender already reached
-        # it: the scan tells a near-symmetric part from its twin only when both are scored
-        twin = _twin(pr, screen, _best(scorer, fine), fine, sym)
-        if twin is not None:
-            fine = fine + refine_distinct(pr, [twin], sym, done=fine)
+        # the refined answer's turned twins are refined too, unless a contender already
+        # reached them: the scan tells a near-symmetric part from its twin only when both
+        # are scored
+        fine = _twins(pr, screen, scorer, fine, sym)
     if pr.model.mesh is not None:
         # the contenders were refined on part of the scan, enough to rank them; the best is
         # finished on all of it, and so are its close rivals: the evidence between two poses
@@ -458,18 +479,45 @@ def _origin_sees_through(result: dict, view_info: dict, scan: np.ndarray) -> boo
 
 
 def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
-    """Propose, settle and grade with one viewpoint: (the result's fields, the viewpoint)."""
+    """Propose, settle and grade with one viewpoint: (the result's fields, the viewpoint).
+
+    With the viewpoint estimated, the side of the scan it lies on is a guess: the other
+    side's hypotheses are settled too (from their side) when the best of them comes within
+    three times the ambiguity margin of the best on the screen. The side whose settled best
+    fits the scan more closely is taken, and the other side's best stays among the
+    candidates as a rival: a scan that both sides explain equally well is ambiguous."""
     pr = replace(pr, view_known=not view_info["source"].startswith(ESTIMATED))
     proposal = METHODS[method].propose(pr)
-    if proposal.viewpoint is not None:
-        pr = replace(pr, viewpoint=proposal.viewpoint)
-        view_info = {
-            **view_info,
-            "points": proposal.viewpoint,
-            "source": view_info["source"] + ", on the side the model fits best",
-        }
-    cands, sigma, scorer = settle(pr, proposal)
+    if proposal.viewpoint is None:
+        cands, sigma, _ = settle(pr, proposal)
+        return _grade(pr, method, cands, sigma, sym, proposal.own), view_info
+    sides = [replace(proposal, other_side=None)]
+    if proposal.other_side is not None and _comes_close(pr, proposal):
+        view, hyps = proposal.other_side
+        sides.append(replace(proposal, hypotheses=hyps, viewpoint=view, other_side=None))
+    settled = [(p, settle(replace(pr, viewpoint=p.viewpoint), p)) for p in sides]
+    settled.sort(key=lambda s: s[1][0][0].cost)
+    (chosen, (cands, sigma, scorer)), rest = settled[0], settled[1:]
+    if rest:
+        rival = rest[0][1][0][0].model2scanner
+        cands, sigma = scorer.candidates([c.model2scanner for c in cands] + [rival])
+    pr = replace(pr, viewpoint=chosen.viewpoint)
+    view_info = {
+        **view_info,
+        "points": chosen.viewpoint,
+        "source": view_info["source"] + ", on the side the model fits best",
+    }
     return _grade(pr, method, cands, sigma, sym, proposal.own), view_info
+
+
+def _comes_close(pr: Problem, proposal: Proposal) -> bool:
+    """Whether the best hypothesis of the other side comes within three times the ambiguity
+    margin of the best on the screen (residuals only: they do not depend on the viewpoint)."""
+    others = proposal.other_side[1]
+    ranked, _ = pr.scorer(800).candidates(proposal.hypotheses + others, full=False)
+    return any(
+        c.evidence < 3 * MIN_EVIDENCE for c in ranked if any(c.model2scanner is T for T in others)
+    )
 
 
 def _grade(

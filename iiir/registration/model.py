@@ -108,6 +108,11 @@ class Model:
             c[key] = (self.points[idx], self.normals[idx])
         return c[key]
 
+    def pose_samples(self) -> np.ndarray:
+        """Sparse samples for comparing poses, one per (8/150 of the model's size)^2: the
+        same share of the model in any units."""
+        return self.coverage_samples(8.0 * self.scale_mm / 150.0)[0]
+
     def distance(self, points_in_model: np.ndarray) -> np.ndarray:
         """Unsigned distance of points to the model surface (exact for a mesh)."""
         sc = self.scene()

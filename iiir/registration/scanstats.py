@@ -151,14 +151,17 @@ def _plane_scatter(pts, tree, q, step, k=40):
     local = rel @ frame
     own = ((q - mean)[:, None] @ frame)[:, 0]
     if k >= 12:
-        w, v, u = local[..., 0], local[..., 1], local[..., 2]
+        # the plane's coordinates in units of the patch's radius: the fit's ridge is then the
+        # same share of it in any units
+        radius = np.sqrt(np.mean(local[..., 1:] ** 2, axis=(1, 2)) * 2)[:, None] + 1e-300
+        w, v, u = local[..., 0], local[..., 1] / radius, local[..., 2] / radius
         A = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1)
         At = np.swapaxes(A, 1, 2)
         coef = np.linalg.solve(At @ A + 1e-9 * np.eye(6), At @ w[..., None])[..., 0]
         res = w - (A @ coef[..., None])[..., 0]
         dof = k - 6
         std = np.sqrt(np.sum(res**2, axis=1) / dof)
-        uo, vo = own[:, 2], own[:, 1]
+        uo, vo = own[:, 2] / radius[:, 0], own[:, 1] / radius[:, 0]
         Ao = np.stack([np.ones_like(uo), uo, vo, uo * uo, uo * vo, vo * vo], axis=-1)
         off = np.abs(own[:, 0] - np.einsum("ni,ni->n", Ao, coef))
     else:

@@ -30,7 +30,7 @@ import open3d as o3d
 from scipy.ndimage import distance_transform_edt, map_coordinates
 from scipy.spatial.transform import Rotation
 
-from ..frames import apply_transform, invert_transform, make_transform, perpendicular, skew
+from ..frames import apply_transform, cross, invert_transform, make_transform, perpendicular, skew
 from .model import Model
 
 #: View directions of the global search and rolls about the scan's viewing axis.
@@ -49,6 +49,9 @@ ALIGN_BATCH = 48
 #: was put off by a partial view, then narrow.
 GRID_MARGIN = 6.0
 ALIGN_GATES = (5.0, 4.0, 3.0, 2.5, 2.0, 2.0, 2.0, 2.0)
+#: The alignment's damping counts a translation of this share of the model's size as much
+#: as a turn of one radian.
+DAMPING_SHARE = 1.0 / 150.0
 #: The belt prior aligns fewer hypotheses (three free directions, a good start from the
 #: scan's footprint), in fewer iterations.
 BELT_ALIGN_BATCH, BELT_ALIGN_GATES = 24, (3.0, 2.0, 2.0, 2.0, 2.0)
@@ -292,12 +295,13 @@ def align_batch(
     S = _take(scan, 160, seed)
     c = model.centroid
     R, t = R.copy(), t.copy()
+    unit, n_rot = DAMPING_SHARE * model.scale_mm, 3 if planar is None else 1
     for g in gates:
         gate = g * voxel
         P = (S[None] - t[:, None]) @ R  # scan2model applied
         d, g = grid.value_and_gradient(P)
         w = (d < gate).astype(float)
-        J = np.concatenate([np.cross(P - c, g), g], axis=-1)  # (K, n, 6)
+        J = np.concatenate([cross(P - c, g), g], axis=-1)  # (K, n, 6)
         if planar is not None:
             n = planar / np.linalg.norm(planar, axis=1, keepdims=True)
             # free directions: rotation about n, translations orthogonal to n
@@ -311,11 +315,15 @@ def align_batch(
         else:
             B = None
             Jr = J
+        # Levenberg-Marquardt with translations in units of ``DAMPING_SHARE`` of the model's
+        # size, so that the damping weighs rotations and translations alike in any units
+        Jr = Jr * np.where(np.arange(Jr.shape[-1]) < n_rot, 1.0, unit)
         Jw = Jr * w[..., None]
         H = np.swapaxes(Jw, 1, 2) @ Jr
         grad = (np.swapaxes(Jw, 1, 2) @ d[..., None])[..., 0]
-        lam = 1e-3 * np.trace(H, axis1=1, axis2=2)[:, None, None] / H.shape[1] + 1e-9
+        lam = 1e-3 * np.trace(H, axis1=1, axis2=2)[:, None, None] / H.shape[1] + 1e-9 * unit**2
         step = -np.linalg.solve(H + lam * np.eye(H.shape[1]), grad[:, :, None])[:, :, 0]
+        step = step * np.where(np.arange(step.shape[-1]) < n_rot, 1.0, unit)
         xi = step if B is None else np.einsum("kij,kj->ki", B, step)
         dR = Rotation.from_rotvec(xi[:, :3]).as_matrix()
         # scan2model' = (p -> c + dR (p - c) + v) o scan2model; model2scan = its inverse
@@ -331,7 +339,7 @@ def align_batch(
 def distinct(model: Model, poses: list[np.ndarray], min_mm: float, limit: int) -> list[int]:
     """Indices of the first ``limit`` poses that are at least ``min_mm`` apart (RMS
     displacement of the model's points), in the given order."""
-    pts = model.coverage_samples(8.0)[0]
+    pts = model.pose_samples()
     if len(pts) > 400:
         pts = pts[:: len(pts) // 400 + 1]
     placed = np.stack([apply_transform(T, pts) for T in poses]) if poses else np.zeros((0,))

@@ -15,10 +15,12 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial.transform import Rotation
 
-from ..frames import apply_transform, invert_transform, make_transform
+from ..frames import apply_transform, cross, invert_transform, make_transform
 from .model import Model
 from .steps import subsample, views_array
 from .visibility import MAX_INCIDENCE_DEG
+
+_MAX_INCIDENCE_COS = float(np.cos(np.radians(MAX_INCIDENCE_DEG)))
 
 #: A pose direction is left to the outline when the surfaces' information along it is
 #: below this share of the best-determined direction's.
@@ -54,26 +56,31 @@ class SurfaceObjective:
         return self._last[1]
 
     def _linearise(self, T: np.ndarray):
-        model, R = self.model, T[:3, :3]
-        centre = apply_transform(T, model.centroid[None])[0]
-        view_in_model = apply_transform(invert_transform(T), self.viewpoint[None])[0]
-        rays = np.hstack([np.broadcast_to(view_in_model, self.dirs.shape), self.dirs @ R])
-        hit = model.scene().cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
-        t_mod = hit["t_hit"].numpy().astype(float)
-        n = hit["primitive_normals"].numpy().astype(float) @ R.T
+        model, R, t = self.model, T[:3, :3], T[:3, 3]
+        centre = R @ model.centroid + t
+        rays = np.empty((len(self.dirs), 6), np.float32)  # from the viewpoint, in the model frame
+        rays[:, :3] = R.T @ (self.viewpoint - t)
+        rays[:, 3:] = self.dirs @ R
+        hit = model.scene().cast_rays(o3d.core.Tensor.from_numpy(rays))
+        t_mod = hit["t_hit"].numpy()
+        n = hit["primitive_normals"].numpy() @ R.T
         cos_in = np.einsum("ij,ij->i", n, self.dirs)
-        ok = np.isfinite(t_mod) & (cos_in < -np.cos(np.radians(MAX_INCIDENCE_DEG)))
-        t_hit = np.where(ok, t_mod, 0.0)
-        r = np.where(ok, self.t_obs - t_hit, 0.0)
-        floor = 1e-4 * model.scale_mm
-        sigma = max(1.4826 * float(np.median(np.abs(r[ok]))), floor) if ok.any() else 1.0
-        w = np.where(ok & (np.abs(r) < 3 * sigma), (1 - (r / (3 * sigma)) ** 2) ** 2, 0.0)
-        w /= sigma**2
-        x = self.viewpoint + self.dirs * t_hit[:, None]
-        J = np.hstack([-np.cross(x - centre, n), -n]) / np.where(ok, cos_in, -1.0)[:, None]
-        H = (J * w[:, None]).T @ J
-        g = (J * w[:, None]).T @ r
-        return H, g, sigma
+        seen = np.flatnonzero(np.isfinite(t_mod) & (cos_in < -_MAX_INCIDENCE_COS))
+        if not len(seen):
+            return np.zeros((6, 6)), np.zeros(6), 1.0
+        r = self.t_obs[seen] - t_mod[seen]
+        sigma = max(1.4826 * float(np.median(np.abs(r))), 1e-4 * model.scale_mm)
+        inl = np.abs(r) < 3 * sigma
+        idx, r = seen[inl], r[inl]
+        w = (1 - (r / (3 * sigma)) ** 2) ** 2 / sigma**2
+        n = n[idx]
+        a = self.viewpoint - centre + self.dirs[idx] * t_mod[idx, None]  # hit point - centre
+        J = np.empty((len(idx), 6))
+        J[:, :3] = cross(n, a)  # -(a x n)
+        J[:, 3:] = -n
+        J /= cos_in[idx, None]
+        Jw = J * w[:, None]
+        return Jw.T @ J, Jw.T @ r, sigma
 
     def weak_directions(self, H: np.ndarray) -> int:
         """How many pose directions the visible surfaces leave (nearly) free
@@ -143,7 +150,7 @@ def _outline_fit(model, scan_points, T, H, gate_mm, moved_mm, iterations=15, max
             break
         d, u, x = d[ok], r[ok] / d[ok, None], on_model[ok]
         centre = apply_transform(T, model.centroid[None])[0]
-        J = np.hstack([np.cross(x - centre, u), u]) @ V  # d(u . motion of x) / d(step)
+        J = np.hstack([cross(x - centre, u), u]) @ V  # d(u . motion of x) / d(step)
         w = (1 - (d / gate_mm) ** 2) ** 2  # Tukey at the gate: the outline's points are few
         Hk = (J * w[:, None]).T @ J
         step = np.linalg.solve(Hk + 1e-9 * np.trace(Hk) * np.eye(len(Hk)), (J * w[:, None]).T @ d)

@@ -111,7 +111,7 @@ class Candidate:
 
 def pose_distance(model: Model, a: np.ndarray, b: np.ndarray) -> float:
     """RMS displacement of the model's points between two poses: how different they are."""
-    pts = model.coverage_samples(8.0 * model.scale_mm / 150.0)[0]
+    pts = model.pose_samples()
     diff = apply_transform(a, pts) - apply_transform(b, pts)
     return float(np.sqrt(np.mean(np.sum(diff**2, axis=1))))
 
@@ -138,7 +138,7 @@ class Scorer:
     ):
         self.model, self.viewpoint, self.stats, self.noise_mm = model, viewpoint, stats, noise_mm
         self.voxel, self.view_known = voxel, view_known
-        self.tree = cKDTree(scan)  # the whole scan, for coverage
+        self.scan = scan  # the whole scan, for coverage (its k-d tree built when first asked)
         self.points = subsample(scan, max_points)
         self.sample_mm = sample_mm or max(2.0 * stats.spacing_mm, model.scale_mm / 50.0)
         self._res: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -154,7 +154,12 @@ class Scorer:
     def coverage_distances(self, T: np.ndarray) -> np.ndarray:
         """The distances of the model samples the scanner should see at T to the scan."""
         vis = visible_samples(self.model, T, self.viewpoint, self.sample_mm)[0]
-        return self.tree.query(vis)[0] if len(vis) else np.zeros(0)
+        return self._tree().query(vis)[0] if len(vis) else np.zeros(0)
+
+    def _tree(self) -> cKDTree:
+        if not hasattr(self, "_scan_tree"):
+            self._scan_tree = cKDTree(self.scan)
+        return self._scan_tree
 
     def design_effect(self, T: np.ndarray, gate: float) -> float:
         """How many scan points count as one independent measurement at pose T (at least 1):
