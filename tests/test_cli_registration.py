@@ -119,6 +119,7 @@ def test_register_a_point_cloud_without_normals_as_model(plate_scan, cell_file, 
         ("plate", "1 2 3\n", ".xyz", ["--voxel", "-1"], "voxel"),
         ("plate", "1 2 3\n", ".xyz", ["--viewpoint", "1,2"], "--viewpoint"),
         ("plate", "1 2 3\n", ".xyz", ["--method", "prior"], "belt"),
+        ("plate", "0 0 0.5\n0.01 0 0.5\n" * 10, ".xyz", [], "same units"),
     ],
 )
 def test_register_bad_input_exits_2(tmp_path, capsys, model, scan_text, suffix, extra, message):

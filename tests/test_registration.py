@@ -468,6 +468,12 @@ def test_bad_registration_inputs(models):
         register(model, pts, "prior")
     with pytest.raises(ValueError, match="viewpoint"):
         register(model, pts * 100, viewpoint=[1e300, 0.0, 0.0])
+    # a scan in metres against a model in millimetres
+    scan = depth_scan_part(load_part("plate"), seed=2).points_in_scanner
+    with pytest.raises(ValueError, match="same units"):
+        register(model, scan / 1000.0)
+    with pytest.raises(ValueError, match="same units"):
+        register(model, scan * 1000.0)
     with pytest.raises(ValueError, match="viewpoint"):
         register(model, pts * 100, viewpoint=[np.nan, 0.0, 0.0])
 

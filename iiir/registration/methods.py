@@ -78,6 +78,9 @@ CONTENDER_POINTS = 1500
 #: A method's own pose counts as its refinement's only within this share of the model's
 #: size; farther, a clearly better refinement grades it ``failed`` (right basin, imprecise).
 SAME_POSE_SHARE = 0.007
+#: A scan more than this many times larger or smaller than the model is taken to be in
+#: other units: a single view of a part spans a share of it, not a hundredth or a hundredfold.
+MAX_SIZE_RATIO = 100.0
 #: At most this many turned twins of the best pose are refined (the half turns about the
 #: three axes of a nearly box-symmetric part).
 MAX_TURNS = 3
@@ -370,7 +373,16 @@ def _check_inputs(model, scan_points, method, voxel_size, belt2scanner, noise_mm
         check_transform(belt2scanner, "belt2scanner", rigid=True)
     if noise_mm is not None and not (np.isfinite(noise_mm) and noise_mm > 0):
         raise ValueError(f"noise_mm must be a positive number, got {noise_mm}")
-    return check_points(scan_points, "scan", min_count=10)
+    pts = check_points(scan_points, "scan", min_count=10)
+    lo, hi = np.percentile(pts, [1, 99], axis=0)
+    ratio = float(np.linalg.norm(hi - lo)) / model.scale_mm
+    if not 1.0 / MAX_SIZE_RATIO <= ratio <= MAX_SIZE_RATIO:
+        raise ValueError(
+            f"the scan is {np.linalg.norm(hi - lo):.3g} across and the model {model.scale_mm:.3g}"
+            f" ({ratio:.3g} times): give both in the same units (metres against millimetres is "
+            "a factor of 1000)"
+        )
+    return pts
 
 
 def _viewpoints(viewpoint, pts, origin: bool = True) -> tuple[np.ndarray, dict]:
