@@ -510,9 +510,16 @@ def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
     settled = [(p, settle(replace(pr, viewpoint=p.viewpoint), p)) for p in sides]
     settled.sort(key=lambda s: s[1][0][0].cost)
     (chosen, (cands, sigma, scorer)), rest = settled[0], settled[1:]
-    if rest:
-        rival = rest[0][1][0][0].model2scanner
-        cands, sigma = scorer.candidates([c.model2scanner for c in cands] + [rival])
+    poses = [c.model2scanner for c in cands]
+    # the other side's best that is not one of these (the method's own pose is in both)
+    rivals = [
+        c.model2scanner
+        for s in rest
+        for c in s[1][0]
+        if all(c.model2scanner is not T for T in poses)
+    ]
+    if rivals:
+        cands, sigma = scorer.candidates(poses + rivals[:1])
     pr = replace(pr, viewpoint=chosen.viewpoint)
     view_info = {
         **view_info,
