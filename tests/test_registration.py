@@ -323,6 +323,22 @@ def test_every_turned_twin_of_a_nearly_box_symmetric_part_is_scored(models):
     assert e["rotation_deg"] < 2.0 and e["target_mm"] < 2.0, e
 
 
+def test_a_scan_cut_short_of_the_outline_does_not_pin_the_pose(models):
+    """The box's top and sides leave it free to slide along its length; in a whole view the
+    outline holds it (moved by 8 % of its size the model explains the scan far worse), but a
+    scan cut short of both ends (an occlusion, the edge of the image) fits a box slid 15 mm
+    as well as the right one. That is ambiguous, never ok."""
+    box = _model(models, "box")
+    ls = next(iter(evaluation.depth_scans(["box"], [50])))
+    whole = register(box, ls.points)
+    assert whole.status == "ok" and whole.pose_std.outline_held_directions > 0, whole.reason
+    rng = np.random.default_rng(0)
+    centre = ls.points[rng.integers(len(ls.points))]
+    radius = rng.uniform(0.35, 0.6) * np.linalg.norm(np.ptp(ls.points, axis=0))
+    cut = register(box, ls.points[np.linalg.norm(ls.points - centre, axis=1) < radius])
+    assert cut.status == "ambiguous" and "does not pin the pose down" in cut.reason, cut.reason
+
+
 def test_a_wrong_model_that_explains_the_scan_is_told_apart_by_the_belt_alone(models):
     """From this view the bracket laid on its back (the web's 100 x 61 mm outer face up) shows
     what the box shows: without the belt it explains the box's scan at the scan's own noise

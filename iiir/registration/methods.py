@@ -63,6 +63,7 @@ from .verify import (
     merge,
     pose_distance,
     pose_std,
+    slides,
     symmetric_distance,
 )
 
@@ -81,6 +82,11 @@ SAME_POSE_SHARE = 0.007
 #: A scan more than this many times larger or smaller than the model is taken to be in
 #: other units: a single view of a part spans a share of it, not a hundredth or a hundredfold.
 MAX_SIZE_RATIO = 100.0
+#: The pose is pinned down along the directions its surfaces leave free when moving it by
+#: this share of the model's size (RMS) along them is clearly worse (twice the share at which
+#: two poses are other answers: the outline of a scan with the stereo twin's noise tells a
+#: move of half of it only weakly).
+SLIDE_SHARE = 2 * DISTINCT_POSE_SHARE
 #: At most this many turned twins of the best pose are refined (the half turns about the
 #: three axes of a nearly box-symmetric part).
 MAX_TURNS = 3
@@ -501,8 +507,8 @@ def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
     pr = replace(pr, view_known=not view_info["source"].startswith(ESTIMATED))
     proposal = METHODS[method].propose(pr)
     if proposal.viewpoint is None:
-        cands, sigma, _ = settle(pr, proposal)
-        return _grade(pr, method, cands, sigma, sym, proposal.own), view_info
+        cands, sigma, scorer = settle(pr, proposal)
+        return _grade(pr, method, cands, sigma, sym, proposal.own, scorer), view_info
     sides = [replace(proposal, other_side=None)]
     if proposal.other_side is not None and _comes_close(pr, proposal):
         view, hyps = proposal.other_side
@@ -526,7 +532,7 @@ def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
         "points": chosen.viewpoint,
         "source": view_info["source"] + ", on the side the model fits best",
     }
-    return _grade(pr, method, cands, sigma, sym, proposal.own), view_info
+    return _grade(pr, method, cands, sigma, sym, proposal.own, scorer), view_info
 
 
 def _comes_close(pr: Problem, proposal: Proposal) -> bool:
@@ -539,8 +545,31 @@ def _comes_close(pr: Problem, proposal: Proposal) -> bool:
     )
 
 
+def _slide_log_lr(pr: Problem, T: np.ndarray, std, sigma: float, sym: Symmetries, scorer: Scorer):
+    """The least 2 log LR against T of T moved by ``SLIDE_SHARE`` of the model's size along
+    the directions its visible surfaces leave free (:func:`~iiir.registration.verify.slides`),
+    leaving out moves that are symmetries of the model; infinite when there are none. Where
+    the outline is in the scan, such a move leaves part of it off the model; where the scan
+    was cut short of it (an occlusion, the edge of the image), it does not."""
+    if not std.outline_held_directions:
+        return np.inf
+    step = SLIDE_SHARE * pr.model.scale_mm
+    moved = [
+        P
+        for P in slides(pr.model, pr.scan, T, pr.viewpoint, step)
+        if symmetric_distance(pr.model, P, T, sym) > step / 2
+    ]
+    return min(scorer.log_lr(T, moved, sigma), default=np.inf)
+
+
 def _grade(
-    pr: Problem, method: str, cands: list[Candidate], sigma: float, sym: Symmetries, own_pose
+    pr: Problem,
+    method: str,
+    cands: list[Candidate],
+    sigma: float,
+    sym: Symmetries,
+    own_pose,
+    scorer: Scorer,
 ):
     model = pr.model
     if method == "prior":
@@ -574,7 +603,17 @@ def _grade(
     cands = merge(model, cands, sym, DISTINCT_POSE_SHARE * model.scale_mm, keep=own_pose)
     chosen = own or cands[0]
     std = pose_std(model, pr.scan, chosen.model2scanner, pr.viewpoint)
-    status, reason = decide(model, cands, std, pr.stats, sigma, own, pr.noise_mm, refined)
+    status, reason = decide(
+        model,
+        cands,
+        std,
+        pr.stats,
+        sigma,
+        own,
+        pr.noise_mm,
+        refined,
+        _slide_log_lr(pr, chosen.model2scanner, std, sigma, sym, scorer),
+    )
     pose = (
         chosen.model2scanner
         if own is not None

@@ -88,7 +88,7 @@ class SurfaceObjective:
         return int(np.sum(~pose_directions(H, self.model.scale_mm)[3]))
 
 
-def _apply(xi: np.ndarray, T: np.ndarray, centre_in_model: np.ndarray) -> np.ndarray:
+def apply_step(xi: np.ndarray, T: np.ndarray, centre_in_model: np.ndarray) -> np.ndarray:
     """The pose after the perturbation (w, v) about the model centroid (see SurfaceObjective)."""
     c = apply_transform(T, centre_in_model[None])[0]
     R = Rotation.from_rotvec(xi[:3]).as_matrix()
@@ -155,7 +155,7 @@ def _outline_fit(model, scan_points, T, H, gate_mm, moved_mm, iterations=15, max
         Hk = (J * w[:, None]).T @ J
         step = np.linalg.solve(Hk + 1e-9 * np.trace(Hk) * np.eye(len(Hk)), (J * w[:, None]).T @ d)
         xi = damping(V @ step)
-        T = _apply(xi, T, model.centroid)
+        T = apply_step(xi, T, model.centroid)
         if _moved(xi, model.scale_mm) < moved_mm:
             break
     return T
@@ -228,7 +228,7 @@ def refine_surface(
         for _ in range(iterations):
             H, g, sigma = objective.linearise(T)
             xi = damping(_solve(H, g, model.scale_mm))
-            T = _apply(xi, T, model.centroid)
+            T = apply_step(xi, T, model.centroid)
             if _moved(xi, model.scale_mm) < share * sigma:
                 break  # the model moved by a negligible share of the noise
         return T

@@ -35,7 +35,7 @@ from ..frames import apply_transform, invert_transform
 from .model import Model, cell_keys
 from .scanstats import ScanStats
 from .steps import subsample
-from .surface import SurfaceObjective, pose_directions
+from .surface import SurfaceObjective, apply_step, pose_directions
 from .symmetry import Symmetries
 from .visibility import inside, seen_through, visible_samples
 
@@ -172,6 +172,17 @@ class Scorer:
         cells = np.floor(p / (DESIGN_CELL_SHARE * self.model.scale_mm)).astype(np.int64)
         sums = np.bincount(np.unique(cell_keys(cells), return_inverse=True)[1].ravel(), r)
         return max(1.0, float(np.sum(sums**2) / max(float(np.sum(r**2)), 1e-300)))
+
+    def log_lr(self, T: np.ndarray, others: list[np.ndarray], sigma: float) -> list[float]:
+        """2 log LR of each of the other poses against T, as :meth:`candidates` has it: the
+        truncated residuals' difference over the scan's effective number of points at T."""
+        gate = 3.0 * sigma
+        n = len(self.points) / self.design_effect(T, gate)
+
+        def cost(P):
+            return float(np.mean(np.minimum(self.residuals(P), gate) ** 2))
+
+        return [n * (cost(P) - cost(T)) / sigma**2 for P in others]
 
     def noise(self, poses: list[np.ndarray]) -> tuple[float, float]:
         """(sigma, gate): the noise the gate is built on, from the best-fitting pose's
@@ -310,6 +321,27 @@ def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint) -> PoseSt
     )
 
 
+def slides(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint, distance_mm: float):
+    """T moved both ways along each direction that the visible surfaces leave free (a mesh
+    model's outline-held directions, :func:`pose_std`), each by ``distance_mm`` of RMS
+    displacement over the model (:func:`pose_distance`): poses that only the scan's outline
+    tells from T; none where the surfaces leave no direction free (and for cloud models)."""
+    if model.mesh is None:
+        return []
+    H = SurfaceObjective(model, subsample(scan, FINISH_POINTS), viewpoint).linearise(T)[0]
+    Di, _, vecs, strong = pose_directions(H, model.scale_mm)
+    out = []
+    for e in vecs[:, ~strong].T:
+        xi = Di @ e
+        xi = (
+            xi
+            * distance_mm
+            / max(pose_distance(model, apply_step(xi, T, model.centroid), T), 1e-300)
+        )
+        out += [apply_step(xi, T, model.centroid), apply_step(-xi, T, model.centroid)]
+    return out
+
+
 def decide(
     model: Model,
     candidates: list[Candidate],
@@ -319,6 +351,7 @@ def decide(
     own: Candidate | None = None,
     noise_mm: float | None = None,
     refined_sigma_mm: float | None = None,
+    slide_log_lr: float = np.inf,
 ) -> tuple[str, str]:
     """The status rules: ``failed``, ``ambiguous`` or ``ok``.
 
@@ -330,7 +363,9 @@ def decide(
     residuals are far above the noise; or a clearly better pose exists.
     Ambiguous: a clearly different pose (not a symmetry of the model) explains
     the scan as well (the likelihood ratio against it is below ``MIN_LOG_LR``),
-    or the scan does not pin the pose down. ``refined_sigma_mm`` is the
+    or the scan does not pin the pose down: the predicted std is too large, or the pose
+    moved along the directions the surfaces leave free (``slide_log_lr``, the least 2 log LR
+    of such moves, :func:`slides`) explains the scan as well. ``refined_sigma_mm`` is the
     residual noise of the best refinement of ``own`` (not a rival of it): where it fits and
     ``own`` does not, the reason says that the pose is near the fit, not that the model
     does not match.
@@ -373,6 +408,11 @@ def decide(
     if rivals:
         return "ambiguous", (
             f"{len(rivals) + 1} clearly different poses explain the scan equally well"
+        )
+    if slide_log_lr < MIN_LOG_LR:
+        return "ambiguous", (
+            "the scan's geometry does not pin the pose down: moved along the directions its "
+            f"surfaces leave free, the model explains it as well (2 log LR {slide_log_lr:.1f})"
         )
     if not (
         std.translation_mm <= MAX_POSE_STD_SHARE * model.scale_mm
