@@ -64,6 +64,7 @@ from .verify import (
     pose_distance,
     pose_std,
     slides,
+    surface_information,
     symmetric_distance,
 )
 
@@ -545,18 +546,16 @@ def _comes_close(pr: Problem, proposal: Proposal) -> bool:
     )
 
 
-def _slide_log_lr(pr: Problem, T: np.ndarray, std, sigma: float, sym: Symmetries, scorer: Scorer):
+def _slide_log_lr(pr: Problem, T: np.ndarray, H, sigma: float, sym: Symmetries, scorer: Scorer):
     """The least 2 log LR against T of T moved by ``SLIDE_SHARE`` of the model's size along
     the directions its visible surfaces leave free (:func:`~iiir.registration.verify.slides`),
     leaving out moves that are symmetries of the model; infinite when there are none. Where
     the outline is in the scan, such a move leaves part of it off the model; where the scan
     was cut short of it (an occlusion, the edge of the image), it does not."""
-    if not std.outline_held_directions:
-        return np.inf
     step = SLIDE_SHARE * pr.model.scale_mm
     moved = [
         P
-        for P in slides(pr.model, pr.scan, T, pr.viewpoint, step)
+        for P in slides(pr.model, T, H, step)
         if symmetric_distance(pr.model, P, T, sym) > step / 2
     ]
     return min(scorer.log_lr(T, moved, sigma), default=np.inf)
@@ -602,7 +601,8 @@ def _grade(
         cands = [c for c in cands if c is own or all(c is not n for n in near)]
     cands = merge(model, cands, sym, DISTINCT_POSE_SHARE * model.scale_mm, keep=own_pose)
     chosen = own or cands[0]
-    std = pose_std(model, pr.scan, chosen.model2scanner, pr.viewpoint)
+    H = surface_information(model, pr.scan, chosen.model2scanner, pr.viewpoint)
+    std = pose_std(model, pr.scan, chosen.model2scanner, pr.viewpoint, H)
     status, reason = decide(
         model,
         cands,
@@ -612,7 +612,7 @@ def _grade(
         own,
         pr.noise_mm,
         refined,
-        _slide_log_lr(pr, chosen.model2scanner, std, sigma, sym, scorer),
+        _slide_log_lr(pr, chosen.model2scanner, H, sigma, sym, scorer),
     )
     pose = (
         chosen.model2scanner

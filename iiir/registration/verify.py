@@ -142,6 +142,7 @@ class Scorer:
         self.points = subsample(scan, max_points)
         self.sample_mm = sample_mm or max(2.0 * stats.spacing_mm, model.scale_mm / 50.0)
         self._res: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._effect: dict[tuple[int, float], tuple[np.ndarray, float]] = {}
 
     def residuals(self, T: np.ndarray) -> np.ndarray:
         """The scan points' distances to the model surface at pose T (cached per pose)."""
@@ -167,22 +168,32 @@ class Scorer:
         of the model's size, over the sum of their squares. Independent noise gives 1;
         residuals that run together (a model that differs from the part, structured noise)
         give more. Residuals are clipped at the gate, so outliers do not count."""
+        key = (id(T), gate)
+        if key in self._effect:
+            return self._effect[key][1]
         p = apply_transform(invert_transform(T), self.points)
         r = np.clip(self.model.signed_distance(p), -gate, gate)
         cells = np.floor(p / (DESIGN_CELL_SHARE * self.model.scale_mm)).astype(np.int64)
         sums = np.bincount(np.unique(cell_keys(cells), return_inverse=True)[1].ravel(), r)
-        return max(1.0, float(np.sum(sums**2) / max(float(np.sum(r**2)), 1e-300)))
+        effect = max(1.0, float(np.sum(sums**2) / max(float(np.sum(r**2)), 1e-300)))
+        self._effect[key] = (T, effect)  # the pose is kept with it: its id stays its own
+        return effect
 
-    def log_lr(self, T: np.ndarray, others: list[np.ndarray], sigma: float) -> list[float]:
+    def log_lr(
+        self, T: np.ndarray, others: list[np.ndarray], sigma: float, max_points: int = 1000
+    ) -> list[float]:
         """2 log LR of each of the other poses against T, as :meth:`candidates` has it: the
-        truncated residuals' difference over the scan's effective number of points at T."""
+        truncated residuals' mean difference, here over ``max_points`` of the scorer's
+        (random) points, times the scan's effective number of points at T."""
         gate = 3.0 * sigma
         n = len(self.points) / self.design_effect(T, gate)
-
-        def cost(P):
-            return float(np.mean(np.minimum(self.residuals(P), gate) ** 2))
-
-        return [n * (cost(P) - cost(T)) / sigma**2 for P in others]
+        sub = self.points[:max_points]
+        base = float(np.mean(np.minimum(self.residuals(T)[:max_points], gate) ** 2))
+        out = []
+        for P in others:
+            d = self.model.distance(apply_transform(invert_transform(P), sub))
+            out.append(n * (float(np.mean(np.minimum(d, gate) ** 2)) - base) / sigma**2)
+        return out
 
     def noise(self, poses: list[np.ndarray]) -> tuple[float, float]:
         """(sigma, gate): the noise the gate is built on, from the best-fitting pose's
@@ -292,26 +303,31 @@ class PoseStd:
         )
 
 
-def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint) -> PoseStd:
+def surface_information(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint) -> np.ndarray:
+    """The 6x6 information matrix of the pose at T over (w [rad], v [mm]) from up to
+    ``FINISH_POINTS`` of the scan: the exact-surface fit's (mesh models) or the point-to-plane
+    information of the model's samples (cloud models)."""
+    pts = subsample(scan, FINISH_POINTS)
+    if model.mesh is not None:
+        return SurfaceObjective(model, pts, viewpoint).linearise(T)[0]
+    p = apply_transform(invert_transform(T), pts)
+    dist, idx = model.tree().query(p)
+    nrm = model.normals[idx]
+    sigma = max(1.4826 * float(np.median(dist)), 1e-4 * model.scale_mm)
+    inl = dist < 3 * sigma
+    J = np.hstack([np.cross(p[inl] - model.centroid, nrm[inl]), nrm[inl]])
+    return J.T @ J / sigma**2
+
+
+def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint, H=None) -> PoseStd:
     """Predicted std of the pose from the surfaces the scan saw: rotation (deg) and the model
     centroid's position (mm), the largest over directions.
 
-    From the information matrix of the exact-surface fit at T (mesh models)
-    or the point-to-plane information of the model's samples (cloud models).
-    Directions the visible surfaces leave free (``outline_held_directions``,
-    held by the outline alignment instead) are left out of the two stds.
+    From the information matrix ``H`` at T (:func:`surface_information`, computed when not
+    given). Directions the visible surfaces leave free (``outline_held_directions``, held by
+    the outline alignment instead) are left out of the two stds.
     """
-    pts = subsample(scan, FINISH_POINTS)
-    if model.mesh is not None:
-        H = SurfaceObjective(model, pts, viewpoint).linearise(T)[0]
-    else:
-        p = apply_transform(invert_transform(T), pts)
-        dist, idx = model.tree().query(p)
-        nrm = model.normals[idx]
-        sigma = max(1.4826 * float(np.median(dist)), 1e-4 * model.scale_mm)
-        inl = dist < 3 * sigma
-        J = np.hstack([np.cross(p[inl] - model.centroid, nrm[inl]), nrm[inl]])
-        H = J.T @ J / sigma**2
+    H = surface_information(model, scan, T, viewpoint) if H is None else H
     Di, vals, vecs, strong = pose_directions(H, model.scale_mm)
     cov = Di @ (vecs[:, strong] / vals[strong]) @ vecs[:, strong].T @ Di
     return PoseStd(
@@ -321,23 +337,20 @@ def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint) -> PoseSt
     )
 
 
-def slides(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint, distance_mm: float):
-    """T moved both ways along each direction that the visible surfaces leave free (a mesh
-    model's outline-held directions, :func:`pose_std`), each by ``distance_mm`` of RMS
-    displacement over the model (:func:`pose_distance`): poses that only the scan's outline
-    tells from T; none where the surfaces leave no direction free (and for cloud models)."""
+def slides(model: Model, T: np.ndarray, H: np.ndarray, distance_mm: float) -> list[np.ndarray]:
+    """T moved both ways along each direction that the visible surfaces leave free (the
+    outline-held directions of the information ``H`` at T, :func:`pose_std`), each by
+    ``distance_mm`` of RMS displacement over the model (:func:`pose_distance`): poses that
+    only the scan's outline tells from T; none where the surfaces leave no direction free
+    (and for cloud models)."""
     if model.mesh is None:
         return []
-    H = SurfaceObjective(model, subsample(scan, FINISH_POINTS), viewpoint).linearise(T)[0]
     Di, _, vecs, strong = pose_directions(H, model.scale_mm)
     out = []
     for e in vecs[:, ~strong].T:
         xi = Di @ e
-        xi = (
-            xi
-            * distance_mm
-            / max(pose_distance(model, apply_step(xi, T, model.centroid), T), 1e-300)
-        )
+        unit = pose_distance(model, apply_step(xi, T, model.centroid), T)
+        xi = xi * distance_mm / max(unit, 1e-300)
         out += [apply_step(xi, T, model.centroid), apply_step(-xi, T, model.centroid)]
     return out
 
