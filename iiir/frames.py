@@ -140,7 +140,7 @@ def perpendicular(v: ArrayLike) -> np.ndarray:
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` of (..., 3) arrays, without its axis handling (several times faster on
+    """``np.cross`` of (..., 3) arrays, without its axis handling (about twice as fast on
     the many small arrays of the registration's inner loops)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]

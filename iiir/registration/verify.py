@@ -143,6 +143,7 @@ class Scorer:
         self.sample_mm = sample_mm or max(2.0 * stats.spacing_mm, model.scale_mm / 50.0)
         self._res: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._effect: dict[tuple[int, float], tuple[np.ndarray, float]] = {}
+        self._scan_tree: cKDTree | None = None
 
     def residuals(self, T: np.ndarray) -> np.ndarray:
         """The scan points' distances to the model surface at pose T (cached per pose)."""
@@ -158,7 +159,7 @@ class Scorer:
         return self._tree().query(vis)[0] if len(vis) else np.zeros(0)
 
     def _tree(self) -> cKDTree:
-        if not hasattr(self, "_scan_tree"):
+        if self._scan_tree is None:
             self._scan_tree = cKDTree(self.scan)
         return self._scan_tree
 
