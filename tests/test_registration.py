@@ -325,9 +325,10 @@ def test_every_turned_twin_of_a_nearly_box_symmetric_part_is_scored(models):
 
 def test_a_scan_cut_short_of_the_outline_does_not_pin_the_pose(models):
     """The box's top and sides leave it free to slide along its length; in a whole view the
-    outline holds it (moved by 8 % of its size the model explains the scan far worse), but a
-    scan cut short of both ends (an occlusion, the edge of the image) fits a box slid 15 mm
-    as well as the right one. That is ambiguous, never ok."""
+    outline holds it (moved by 8 % of its size the model explains the scan clearly worse),
+    but a scan cut short of both ends (an occlusion, the edge of the image) fits a slid box
+    as well as the right one (one-off: the pose chosen was 15 mm off). That is ambiguous,
+    never ok."""
     box = _model(models, "box")
     ls = next(iter(evaluation.depth_scans(["box"], [50])))
     whole = register(box, ls.points)

@@ -80,6 +80,10 @@ CONTENDER_POINTS = 1500
 #: A method's own pose counts as its refinement's only within this share of the model's
 #: size; farther, a clearly better refinement grades it ``failed`` (right basin, imprecise).
 SAME_POSE_SHARE = 0.007
+#: A pose comes close to the best, and is refined beside it, within this evidence (three
+#: times the ambiguity margin): contenders on the screen, turned twins, the viewpoint's
+#: other side.
+CLOSE_EVIDENCE = 3 * MIN_EVIDENCE
 #: A scan more than this many times larger or smaller than the model is taken to be in
 #: other units: a single view of a part spans a share of it, not a hundredth or a hundredfold.
 MAX_SIZE_RATIO = 100.0
@@ -292,7 +296,7 @@ def _twins(pr: Problem, screen: Scorer, scorer: Scorer, fine: list[np.ndarray], 
         if k + 1 == MAX_TURNS or not new:
             break
         evidence = {id(d.model2scanner): d.evidence for d in scorer.candidates(fine, False)[0]}
-        if evidence[id(new[0])] >= 3 * MIN_EVIDENCE:
+        if evidence[id(new[0])] >= CLOSE_EVIDENCE:
             break
     return fine
 
@@ -317,7 +321,7 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
     close = [
         c.model2scanner
         for i, c in enumerate(ranked)
-        if i < contenders or c.evidence < 3 * MIN_EVIDENCE
+        if i < contenders or c.evidence < CLOSE_EVIDENCE
     ][: max(contenders, 4)]
     fine = refine_distinct(pr, close + list(proposal.extra), sym)
     scorer = pr.scorer()
@@ -387,7 +391,7 @@ def _check_inputs(model, scan_points, method, voxel_size, belt2scanner, noise_mm
         raise ValueError(
             f"the scan is {np.linalg.norm(hi - lo):.3g} across and the model {model.scale_mm:.3g}"
             f" ({ratio:.3g} times): give both in the same units (metres against millimetres is "
-            "a factor of 1000)"
+            "a factor of 1000) and the scan cropped to the part"
         )
     return pts
 
@@ -516,17 +520,14 @@ def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
         sides.append(replace(proposal, hypotheses=hyps, viewpoint=view, other_side=None))
     settled = [(p, settle(replace(pr, viewpoint=p.viewpoint), p)) for p in sides]
     settled.sort(key=lambda s: s[1][0][0].cost)
-    (chosen, (cands, sigma, scorer)), rest = settled[0], settled[1:]
-    poses = [c.model2scanner for c in cands]
-    # the other side's best that is not one of these (the method's own pose is in both)
-    rivals = [
-        c.model2scanner
-        for s in rest
-        for c in s[1][0]
-        if all(c.model2scanner is not T for T in poses)
-    ]
-    if rivals:
-        cands, sigma = scorer.candidates(poses + rivals[:1])
+    chosen, (cands, sigma, scorer) = settled[0]
+    if len(settled) > 1:
+        # the other side's best that is not one of these (the method's own pose is in both)
+        poses = [c.model2scanner for c in cands]
+        other = [c.model2scanner for c in settled[1][1][0]]
+        rival = next((T for T in other if all(T is not P for P in poses)), None)
+        if rival is not None:
+            cands, sigma = scorer.candidates(poses + [rival])
     pr = replace(pr, viewpoint=chosen.viewpoint)
     view_info = {
         **view_info,
@@ -542,7 +543,7 @@ def _comes_close(pr: Problem, proposal: Proposal) -> bool:
     others = proposal.other_side[1]
     ranked, _ = pr.scorer(800).candidates(proposal.hypotheses + others, full=False)
     return any(
-        c.evidence < 3 * MIN_EVIDENCE for c in ranked if any(c.model2scanner is T for T in others)
+        c.evidence < CLOSE_EVIDENCE for c in ranked if any(c.model2scanner is T for T in others)
     )
 
 
@@ -612,7 +613,7 @@ def _grade(
         own,
         pr.noise_mm,
         refined,
-        _slide_log_lr(pr, chosen.model2scanner, H, sigma, sym, scorer),
+        lambda: _slide_log_lr(pr, chosen.model2scanner, H, sigma, sym, scorer),
     )
     pose = (
         chosen.model2scanner

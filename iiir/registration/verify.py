@@ -25,6 +25,7 @@ range scans (``iiir.evaluation.decision_study``; notebook 02).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -365,7 +366,7 @@ def decide(
     own: Candidate | None = None,
     noise_mm: float | None = None,
     refined_sigma_mm: float | None = None,
-    slide_log_lr: float = np.inf,
+    slide_log_lr: Callable[[], float] = lambda: np.inf,
 ) -> tuple[str, str]:
     """The status rules: ``failed``, ``ambiguous`` or ``ok``.
 
@@ -378,8 +379,9 @@ def decide(
     Ambiguous: a clearly different pose (not a symmetry of the model) explains
     the scan as well (the likelihood ratio against it is below ``MIN_LOG_LR``),
     or the scan does not pin the pose down: the predicted std is too large, or the pose
-    moved along the directions the surfaces leave free (``slide_log_lr``, the least 2 log LR
-    of such moves, :func:`slides`) explains the scan as well. ``refined_sigma_mm`` is the
+    moved along the directions the surfaces leave free (``slide_log_lr``, asked only once
+    the rules before it pass: the least 2 log LR of such moves, :func:`slides`) explains the
+    scan as well. ``refined_sigma_mm`` is the
     residual noise of the best refinement of ``own`` (not a rival of it): where it fits and
     ``own`` does not, the reason says that the pose is near the fit, not that the model
     does not match.
@@ -423,10 +425,11 @@ def decide(
         return "ambiguous", (
             f"{len(rivals) + 1} clearly different poses explain the scan equally well"
         )
-    if slide_log_lr < MIN_LOG_LR:
+    slide = slide_log_lr()
+    if slide < MIN_LOG_LR:
         return "ambiguous", (
             "the scan's geometry does not pin the pose down: moved along the directions its "
-            f"surfaces leave free, the model explains it as well (2 log LR {slide_log_lr:.1f})"
+            f"surfaces leave free, the model explains it as well (2 log LR {slide:.1f})"
         )
     if not (
         std.translation_mm <= MAX_POSE_STD_SHARE * model.scale_mm
