@@ -340,6 +340,25 @@ def test_a_scan_cut_short_of_the_outline_does_not_pin_the_pose(models):
     assert cut.status == "ambiguous" and "does not pin the pose down" in cut.reason, cut.reason
 
 
+@pytest.mark.parametrize("seed, crop", [(53, 35), (56, 38)])
+def test_a_near_symmetric_part_cut_short_is_told_from_its_twin(models, seed, crop):
+    """The panel's half turn fits its plate; only the boss tells the two apart. Cut to part of
+    the view, the loose contenders can lie 15 to 35 mm off along the plate, and the half turns
+    of such a pose miss the right pose's basin: the right pose was never scored and its twin
+    came back ok (one-off, 2 of 48 cut-short scans). The twins are turned from the finished
+    pose, and again from a new best after finishing: the right pose is found and the scan
+    tells it from its twin (it is ok and right) or not (ambiguous), never ok and wrong."""
+    panel = _model(models, "panel")
+    ls = next(iter(evaluation.depth_scans(["panel"], [seed])))
+    rng = np.random.default_rng(crop)
+    centre = ls.points[rng.integers(len(ls.points))]
+    radius = rng.uniform(0.35, 0.6) * np.linalg.norm(np.ptp(ls.points, axis=0))
+    res = register(panel, ls.points[np.linalg.norm(ls.points - centre, axis=1) < radius])
+    e = pose_errors(res.model2scanner, ls.truth, panel, ls.target, model_symmetries(panel))
+    assert res.status == "ok", res.reason
+    assert e["rotation_deg"] < 5.0 and e["translation_mm"] < 10.0, e
+
+
 def test_a_wrong_model_that_explains_the_scan_is_told_apart_by_the_belt_alone(models):
     """From this view the bracket laid on its back (the web's 100 x 61 mm outer face up) shows
     what the box shows: without the belt it explains the box's scan at the scan's own noise

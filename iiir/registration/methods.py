@@ -95,6 +95,9 @@ SLIDE_SHARE = 2 * DISTINCT_POSE_SHARE
 #: At most this many turned twins of the best pose are refined (the half turns about the
 #: three axes of a nearly box-symmetric part).
 MAX_TURNS = 3
+#: Twins are refined for the best pose, and again for a new best after finishing (at most
+#: this many rounds).
+TWIN_ROUNDS = 2
 
 
 @dataclass(frozen=True)
@@ -282,14 +285,16 @@ def _distinct(pr: Problem, T: np.ndarray, poses: list[np.ndarray], sym: Symmetri
     return all(symmetric_distance(pr.model, T, P, sym) > same for P in poses)
 
 
-def _twins(pr: Problem, screen: Scorer, scorer: Scorer, fine: list[np.ndarray], sym: Symmetries):
+def _twins(
+    pr: Problem, screen: Scorer, scorer: Scorer, fine: list[np.ndarray], best, sym: Symmetries
+):
     """The poses and the best one's quarter and half turns (aligned), refined in the order
     the screen ranks them, leaving out any that is the same answer as one of the poses: the
     first always, each next one while the last one refined comes within three times the
     ambiguity margin of the best (``MAX_TURNS`` at most). A near-symmetric part's turns all
     explain the scan about equally well and the right pose may be any of them; a part
     without such twins stops after one."""
-    ranked, _ = screen.candidates(_turned(pr, _best(scorer, fine)), full=False)
+    ranked, _ = screen.candidates(_turned(pr, best), full=False)
     for k, c in enumerate(c for c in ranked if _distinct(pr, c.model2scanner, fine, sym)):
         new = refine_distinct(pr, [c.model2scanner], sym, done=fine)
         fine = fine + new
@@ -325,33 +330,51 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
     ][: max(contenders, 4)]
     fine = refine_distinct(pr, close + list(proposal.extra), sym)
     scorer = pr.scorer()
-    if proposal.turns:
-        # the refined answer's turned twins are refined too, unless a contender already
-        # reached them: the scan tells a near-symmetric part from its twin only when both
-        # are scored
-        fine = _twins(pr, screen, scorer, fine, sym)
-    if pr.model.mesh is not None:
+    mesh = pr.model.mesh is not None
+    done, turned = [], []  # the poses finished, and those whose twins were refined
+    for _ in range(TWIN_ROUNDS):
         # the contenders were refined on part of the scan, enough to rank them; the best is
-        # finished on all of it, and so are its close rivals: the evidence between two poses
-        # is only fair when both are refined alike
-        before = fine
-        fine = _finish(pr, fine, [_best(scorer, fine)])
-        ranked = scorer.candidates(fine, full=False)[0]
-        close = [c.model2scanner for c in ranked if c.evidence < MIN_EVIDENCE]
-        fine = _finish(pr, fine, [T for T in close if any(T is B for B in before)])
+        # finished on all of it (mesh models)
+        best = _best(scorer, fine)
+        if mesh and not _among(best, done):
+            fine, new = _finish(pr, fine, [best])
+            done, best = done + new, new[0]
+        if proposal.turns and not _among(best, turned):
+            # the finished answer's turned twins are refined too: the scan tells a
+            # near-symmetric part from its twin only when both are scored. They are turned
+            # from the finished pose: a loose pose can lie far enough off along the
+            # directions a partial scan leaves weak that its twins miss the right basin.
+            turned.append(best)
+            fine = _twins(pr, screen, scorer, fine, best, sym)
+        if mesh:
+            # its close rivals are finished alike: the evidence between two poses is only
+            # fair when both are refined alike
+            ranked = scorer.candidates(fine, full=False)[0]
+            close = [c.model2scanner for c in ranked if c.evidence < MIN_EVIDENCE]
+            fine, new = _finish(pr, fine, [T for T in close if not _among(T, done)])
+            done += new
+        best = _best(scorer, fine)
+        if (not mesh or _among(best, done)) and (not proposal.turns or _among(best, turned)):
+            break
     cands, sigma = scorer.candidates(fine + ([] if own is None else [own]))
     return cands, sigma, scorer
 
 
-def _finish(pr: Problem, poses: list[np.ndarray], which: list[np.ndarray]) -> list[np.ndarray]:
-    """The poses, those of ``which`` refined on the whole scan (up to ``FINISH_POINTS``)."""
+def _finish(pr: Problem, poses: list[np.ndarray], which: list[np.ndarray]):
+    """(the poses with those of ``which`` refined on the whole scan, up to ``FINISH_POINTS``;
+    those refined)."""
+    out, new = [], []
+    for T in poses:
+        if _among(T, which):
+            T = refine_surface(pr.model, pr.scan, T, pr.viewpoint, max_points=FINISH_POINTS)[0]
+            new.append(T)
+        out.append(T)
+    return out, new
 
-    def finished(T):
-        if not any(T is W for W in which):
-            return T
-        return refine_surface(pr.model, pr.scan, T, pr.viewpoint, max_points=FINISH_POINTS)[0]
 
-    return [finished(T) for T in poses]
+def _among(T: np.ndarray, poses: list[np.ndarray]) -> bool:
+    """Whether T is one of the poses (the same object)."""
+    return any(T is P for P in poses)
 
 
 def rests_on_belt(model: Model, model2scanner: np.ndarray, belt2scanner: np.ndarray) -> bool:
