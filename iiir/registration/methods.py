@@ -311,11 +311,13 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
 
     Contenders are the ``contenders`` best on the screen and any within three
     times the ambiguity margin of the best (four at most), then the method's
-    ``extra`` poses. With ``turns``, the best refined pose's quarter and half
-    turns are aligned and refined too (:func:`_twins`), unless a contender
-    already reached them. The best, and any contender within
-    ``MIN_EVIDENCE`` of it, is finished on the whole scan; the method's own
-    pose is scored as it is. Returns (candidates, sigma, scorer).
+    ``extra`` poses. The best is finished on the whole scan; with ``turns``,
+    its quarter and half turns are then aligned and refined too
+    (:func:`_twins`), unless a contender already reached them; any pose
+    within ``MIN_EVIDENCE`` of the best is finished alike. When that leaves
+    a new best, it is finished and turned in a second round
+    (``TWIN_ROUNDS``). The method's own pose is scored as it is. Returns
+    (candidates, sigma, scorer).
     """
     hypotheses, contenders, own = proposal.hypotheses, proposal.contenders, proposal.own
     screen = pr.scorer(800)
