@@ -16,6 +16,7 @@ from iiir.registration import (
     carry_normal,
     carry_target,
     estimate_viewpoint,
+    load_model,
     model_symmetries,
     pose_errors,
     refine_surface,
@@ -357,6 +358,34 @@ def test_a_near_symmetric_part_cut_short_is_told_from_its_twin(models, seed, cro
     e = pose_errors(res.model2scanner, ls.truth, panel, ls.target, model_symmetries(panel))
     assert res.status == "ok", res.reason
     assert e["rotation_deg"] < 5.0 and e["translation_mm"] < 10.0, e
+
+
+@pytest.mark.parametrize("winding", ["inside out", "mixed"])
+def test_a_cad_file_wound_inside_out_or_mixed_registers_as_the_part(tmp_path, winding):
+    """CAD exports mix triangle windings or turn a part inside out; the face normals decide
+    what a viewer sees. Read from a file, such a mesh is wound alike and outward again
+    (one-off: the bracket inside out failed one of three depth-camera scans, 88.8 % on
+    the model)."""
+    part = load_part("bracket")
+    F = part.triangles[:, ::-1]
+    if winding == "mixed":
+        flip = np.random.default_rng(0).random(len(F)) < 0.3
+        F = np.where(flip[:, None], F, part.triangles)
+    mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(part.vertices), o3d.utility.Vector3iVector(F)
+    )
+    path = tmp_path / "bracket.ply"
+    o3d.io.write_triangle_mesh(str(path), mesh)
+    model = load_model(path)
+    V, G = model.mesh
+    a, b, c = (V[G[:, i]] for i in range(3))
+    assert np.einsum("ij,ij->", a, np.cross(b, c)) / 6 == pytest.approx(part.volume_mm3, rel=1e-6)
+    for seed in range(3):
+        ls = next(iter(evaluation.depth_scans(["bracket"], [seed])))
+        res = register(model, ls.points)
+        e = pose_errors(res.model2scanner, ls.truth, model, ls.target, model_symmetries(model))
+        assert res.status == "ok", res.reason
+        assert e["rotation_deg"] < 2.0 and e["translation_mm"] < 2.0, e
 
 
 def test_a_wrong_model_that_explains_the_scan_is_told_apart_by_the_belt_alone(models):

@@ -52,7 +52,9 @@ class Model:
         cls, name: str, V: np.ndarray, F: np.ndarray, spacing_mm: float | None = None
     ) -> Model:
         """A model of a triangle mesh, sampled about once per ``spacing_mm``^2 (default: a
-        spacing of 1/150 of the mesh's size, at least 60000 samples at most)."""
+        spacing of 1/150 of the mesh's size, at least 60000 samples at most). The triangles
+        are first wound alike and outward (:func:`outward_triangles`)."""
+        F = outward_triangles(V, F)
         mesh = o3d.geometry.TriangleMesh(
             o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F)
         )
@@ -143,6 +145,20 @@ class Model:
         if self.normals is not None:
             pcd.normals = o3d.utility.Vector3dVector(self.normals)
         return pcd
+
+
+def outward_triangles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """The triangles wound alike (Open3D's ``orient_triangles``, where the mesh is
+    orientable) and outward (the enclosed volume positive): CAD exports often mix windings or
+    turn a whole part inside out, and the face normals decide what a viewer sees."""
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F))
+    if mesh.is_orientable():
+        mesh.orient_triangles()
+        F = np.asarray(mesh.triangles).copy()
+    a, b, c = (V[F[:, i]] for i in range(3))
+    if np.einsum("ij,ij->", a, np.cross(b, c)) < 0:  # six times the enclosed volume
+        F = F[:, ::-1].copy()
+    return F
 
 
 def voxel_indices(points: np.ndarray, voxel: float) -> np.ndarray:
