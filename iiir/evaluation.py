@@ -47,7 +47,7 @@ from .registration import (
     register,
 )
 from .registration.scanstats import estimate_viewpoint, scan_spacing
-from .registration.steps import auto_voxel, clean_scan
+from .registration.steps import auto_voxel, clean_scan, measured
 from .registration.verify import MIN_LOG_LR
 from .scanner import ScannerModel, scan_part
 
@@ -162,8 +162,9 @@ def reference_pose(model: Model, ls: LabelledScan, seed: int = 0) -> tuple[np.nd
     normals, the model's own outward normals."""
     t0 = time.perf_counter()
     with quiet_open3d():
-        voxel = auto_voxel(model, scan_spacing(ls.points))
-        pts = clean_scan(ls.points, voxel)
+        pts = measured(ls.points)
+        voxel = auto_voxel(model, scan_spacing(pts))
+        pts = clean_scan(pts, voxel)
         view = ls.viewpoint if ls.viewpoint is not None else estimate_viewpoint(pts)[0]
         T = paper_pipeline(model, pts, voxel, seed, view)
     return T, time.perf_counter() - t0

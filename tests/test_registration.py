@@ -525,6 +525,8 @@ def test_bad_registration_inputs(models):
         register(model, np.zeros((3, 3)))
     with pytest.raises(ValueError, match="NaN"):
         register(model, np.full((20, 3), np.nan))
+    with pytest.raises(ValueError, match="away from its frame's origin"):
+        register(model, np.vstack([pts[:5], np.zeros((30, 3))]))
     with pytest.raises(ValueError, match="unknown registration method"):
         register(model, pts, "magic")
     with pytest.raises(ValueError, match="voxel"):
@@ -541,6 +543,22 @@ def test_bad_registration_inputs(models):
         register(model, scan * 1000.0)
     with pytest.raises(ValueError, match="viewpoint"):
         register(model, pts * 100, viewpoint=[np.nan, 0.0, 0.0])
+
+
+def test_pixels_without_a_return_at_the_origin_are_left_out(models):
+    """A depth camera writes a pixel without a return as its frame's origin. With 30 % of
+    such points added, a scan registers as it does without them (one-off: before, 6 of 6
+    scans failed or came back ambiguous), and the result says how many were left out."""
+    for part in ("bracket", "panel"):
+        model = _model(models, part)
+        ls = next(iter(evaluation.depth_scans([part], [0])))
+        alone = register(model, ls.points)
+        blank = np.zeros((int(0.3 * len(ls.points)), 3))
+        res = register(model, np.vstack([ls.points, blank]))
+        assert res.status == alone.status == "ok", res.reason
+        assert res.scan["points_at_origin"] == len(blank)
+        assert res.scan["points_given"] == len(ls.points) + len(blank)
+        np.testing.assert_allclose(res.model2scanner, alone.model2scanner, atol=1e-6)
 
 
 @pytest.mark.parametrize("units_per_mm", [0.001, 1000.0])

@@ -50,7 +50,7 @@ from .scanstats import (
     scan_stats,
 )
 from .search import align_batch, belt_hypotheses, global_hypotheses
-from .steps import auto_voxel, clean_scan, fgr, paper_pipeline, refine_icp
+from .steps import auto_voxel, clean_scan, fgr, measured, paper_pipeline, refine_icp
 from .surface import LOOSE_SHARE, refine_surface
 from .symmetry import Symmetries, canonical, model_symmetries
 from .verify import (
@@ -409,7 +409,13 @@ def _check_inputs(model, scan_points, method, voxel_size, belt2scanner, noise_mm
         check_transform(belt2scanner, "belt2scanner", rigid=True)
     if noise_mm is not None and not (np.isfinite(noise_mm) and noise_mm > 0):
         raise ValueError(f"noise_mm must be a positive number, got {noise_mm}")
-    pts = check_points(scan_points, "scan", min_count=10)
+    given = check_points(scan_points, "scan", min_count=10)
+    pts = measured(given)
+    if len(pts) < 10:
+        raise ValueError(
+            f"the scan holds {len(pts)} points away from its frame's origin (of {len(given)}): "
+            "at least 10 are needed"
+        )
     lo, hi = np.percentile(pts, [1, 99], axis=0)
     ratio = float(np.linalg.norm(hi - lo)) / model.scale_mm
     if not 1.0 / MAX_SIZE_RATIO <= ratio <= MAX_SIZE_RATIO:
@@ -418,7 +424,7 @@ def _check_inputs(model, scan_points, method, voxel_size, belt2scanner, noise_mm
             f" ({ratio:.3g} times): give both in the same units (metres against millimetres is "
             "a factor of 1000) and the scan cropped to the part"
         )
-    return pts
+    return pts, len(given)
 
 
 def _viewpoints(viewpoint, pts, origin: bool = True) -> tuple[np.ndarray, dict]:
@@ -460,7 +466,8 @@ def register(
     Parameters
     ----------
     model : the part's model (``load_model`` or ``Model.from_part``), in the scan's units
-    scan_points : (N, 3) the scan in its own frame
+    scan_points : (N, 3) the scan in its own frame; points exactly at its origin (a depth
+        camera's pixels without a return) are left out
     method : a name of ``METHODS``; default ``prior`` with a belt, else ``general``
     voxel_size : coarse voxel; default 1/40 of the model's size (at least 2 scan spacings)
     seed : seeds every random choice; the same seed gives the same pose
@@ -476,7 +483,7 @@ def register(
         scanner model); unknown (None), it is estimated from the scan itself
     """
     method = method or default_method(belt2scanner)
-    pts = _check_inputs(model, scan_points, method, voxel_size, belt2scanner, noise_mm)
+    pts, given = _check_inputs(model, scan_points, method, voxel_size, belt2scanner, noise_mm)
     start = time.perf_counter()
     with quiet_open3d() as messages:
         voxel = voxel_size or auto_voxel(model, scan_spacing(pts))
@@ -498,7 +505,7 @@ def register(
     seconds = time.perf_counter() - start
     extra = {
         "symmetries": sym.to_dict(),
-        "scan": {**stats.to_dict(), "points_given": len(pts)},
+        "scan": {**stats.to_dict(), "points_given": given, "points_at_origin": given - len(pts)},
         "viewpoint": view_info,
         "voxel_mm": voxel,
         "seconds": seconds,

@@ -51,6 +51,13 @@ def auto_voxel(model: Model, scan_spacing: float) -> float:
     return float(max(AUTO_VOXEL_SHARE * model.scale_mm, AUTO_VOXEL_SPACINGS * scan_spacing))
 
 
+def measured(points: np.ndarray) -> np.ndarray:
+    """The points that are measurements: a depth camera writes a pixel without a return as
+    its frame's origin, where the scanner itself is."""
+    pts = np.asarray(points, dtype=float)
+    return pts[np.any(pts != 0.0, axis=1)]
+
+
 def clean_scan(points: np.ndarray, voxel_size: float) -> np.ndarray:
     """Drop isolated points (outliers, clutter): fewer than 6 neighbours within 2 voxels.
 
