@@ -23,7 +23,7 @@ from iiir.registration import (
     register,
     scan_stats,
 )
-from iiir.registration.scanstats import MIN_GRID_ORDER, grid_order
+from iiir.registration.scanstats import FROM_GRID, MIN_GRID_ORDER, grid_order, grid_viewpoint
 from iiir.registration.verify import MIN_EVIDENCE, MIN_LOG_LR, Scorer
 from iiir.registration.visibility import seen_through
 from iiir.scanner import scan_part
@@ -278,6 +278,47 @@ def test_a_depth_cameras_pixel_grid_is_seen_from_its_centre_only(name):
         assert grid_order(apply_transform(world, scan), np.zeros(3)) < MIN_GRID_ORDER
         stereo = scan_part(part, seed=seed).points_in_scanner
         assert grid_order(stereo, np.zeros(3)) < MIN_GRID_ORDER
+
+
+def test_a_depth_cameras_centre_is_found_from_its_pixel_grid_in_any_frame():
+    """Moved into a random world frame, a depth camera's scan still lies on the camera's
+    pixel rays: the centre found from the grid of six patches lies along the camera's
+    direction from the scan (within 3 deg; one-off over 48 exported scans of the six parts:
+    41 found, at most 2.1 deg off and 43 % off in distance). A scan sampled on no grid (the
+    stereo twin's) has none."""
+    found = 0
+    for name in list_parts():
+        part = load_part(name)
+        rng = np.random.default_rng(sum(map(ord, name)))
+        for seed in (5, 6):
+            scan = depth_scan_part(part, seed=seed).points_in_scanner
+            world = make_transform(Rotation.random(random_state=rng), rng.uniform(-500, 500, 3))
+            pts = apply_transform(world, scan)
+            x = grid_viewpoint(pts)
+            if x is None:
+                continue
+            found += 1
+            camera, c = world[:3, 3], pts.mean(axis=0)
+            u, w = (x - c) / np.linalg.norm(x - c), (camera - c) / np.linalg.norm(camera - c)
+            assert np.degrees(np.arccos(min(u @ w, 1.0))) < 3.0, name
+            assert abs(np.linalg.norm(x - c) / np.linalg.norm(camera - c) - 1) < 0.5, name
+            assert grid_viewpoint(scan_part(part, seed=seed).points_in_scanner) is None
+    assert found >= 9  # of 12
+
+
+@pytest.mark.parametrize("name, seed", [("bracket", 9), ("panel", 20)])
+def test_an_exported_scan_whose_surfaces_mislead_finds_its_camera_from_the_grid(models, name, seed):
+    """Exported into a world frame, these two scans gave viewpoints 80 deg off: the bracket's
+    from its surfaces, the panel's from a frame origin that happened to face it. From there
+    the right pose was never reached (16 mm off; failed and ambiguous). The result not being
+    ok, the camera is sought on the scan's pixel grid, found, and the scan registers from
+    there."""
+    model = _model(models, name)
+    ls = next(iter(evaluation.depth_scans([name], [seed])))
+    res = register(model, ls.points)
+    assert res.status == "ok" and res.viewpoint["source"] == FROM_GRID, res.reason
+    e = pose_errors(res.model2scanner, ls.truth, model, ls.target, model_symmetries(model))
+    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 1.0, e
 
 
 def test_an_exported_scan_whose_origin_looks_like_a_camera_registers(models):

@@ -41,11 +41,13 @@ from .native import quiet_open3d
 from .result import RegistrationResult
 from .scanstats import (
     ESTIMATED,
+    FROM_GRID,
     MIN_GRID_ORDER,
     ORIGIN,
     ScanStats,
     estimate_viewpoint,
     grid_order,
+    grid_viewpoint,
     scan_spacing,
     scan_stats,
 )
@@ -478,7 +480,9 @@ def register(
         the scan when None (:func:`iiir.registration.scanstats.estimate_viewpoint`): the
         scan frame's origin when it can have seen the scan, given up for the surfaces'
         estimate when it would see through the best pose and the scan shows no pixel grid
-        from it
+        from it; where a result from such a viewpoint is not ok, the scanner's centre is
+        sought on the scan's pixel grid (:func:`~iiir.registration.scanstats.grid_viewpoint`)
+        and, when found, the scan registered again from there
     noise_mm : the scanner's per-point noise std where the part lies, when known (a cell's
         scanner model); unknown (None), it is estimated from the scan itself
     """
@@ -502,6 +506,13 @@ def register(
             again, other = _solve(replace(pr, viewpoint=views), method, sym, other)
             if again["status"] != "failed":
                 result, view_info = again, {**other, "source": other["source"] + _NOT_ORIGIN}
+        if result["status"] != "ok" and _unconfirmed(view_info, clean):
+            # the viewpoint was assumed or guessed; a scan exported into another frame still
+            # lies on its scanner's pixel grid, seen from the scanner's centre
+            found = grid_viewpoint(clean)
+            if found is not None:
+                info = {"points": found[None], "source": FROM_GRID}
+                result, view_info = _solve(replace(pr, viewpoint=found[None]), method, sym, info)
     seconds = time.perf_counter() - start
     extra = {
         "symmetries": sym.to_dict(),
@@ -533,6 +544,15 @@ def _origin_sees_through(result: dict, view_info: dict, scan: np.ndarray) -> boo
     )
 
 
+def _unconfirmed(view_info: dict, scan: np.ndarray) -> bool:
+    """Whether the viewpoint was estimated from the scan's surfaces, or is the scan frame's
+    origin without the scan's pixel grid to confirm it."""
+    source = view_info["source"]
+    if source == ORIGIN:
+        return grid_order(scan, np.zeros(3)) < MIN_GRID_ORDER
+    return source.startswith(ESTIMATED)
+
+
 def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
     """Propose, settle and grade with one viewpoint: (the result's fields, the viewpoint).
 
@@ -557,7 +577,7 @@ def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
         # the other side's best that is not one of these (the method's own pose is in both)
         poses = [c.model2scanner for c in cands]
         other = [c.model2scanner for c in settled[1][1][0]]
-        rival = next((T for T in other if all(T is not P for P in poses)), None)
+        rival = next((T for T in other if not _among(T, poses)), None)
         if rival is not None:
             cands, sigma = scorer.candidates(poses + [rival])
     pr = replace(pr, viewpoint=chosen.viewpoint)
@@ -575,7 +595,7 @@ def _comes_close(pr: Problem, proposal: Proposal) -> bool:
     others = proposal.other_side[1]
     ranked, _ = pr.scorer(800).candidates(proposal.hypotheses + others, full=False)
     return any(
-        c.evidence < CLOSE_EVIDENCE for c in ranked if any(c.model2scanner is T for T in others)
+        c.evidence < CLOSE_EVIDENCE for c in ranked if _among(c.model2scanner, others)
     )
 
 

@@ -22,6 +22,7 @@ from scipy.stats import chi2
 
 from ..frames import perpendicular
 from .model import cell_keys
+from .search import fibonacci_sphere
 
 #: Neighbours of the local plane fits.
 K_LOCAL = 12
@@ -248,8 +249,114 @@ def grid_order(points: np.ndarray, viewpoint: np.ndarray) -> float:
 MIN_GRID_ORDER = 0.5
 
 
+#: A patch of this many neighbouring points shows the pixel grid (about 17 x 17 pixels).
+GRID_PATCH_POINTS = 300
+#: The coarse search over directions looks at the middle of a patch only.
+COARSE_PATCH_POINTS = 100
+#: Patches whose rays are sought for the scanner's centre (the first at the scan's middle).
+GRID_PATCHES = 6
+#: A patch's ray is found when its grid order along it reaches this (the whole scan's must
+#: reach ``MIN_GRID_ORDER`` from the centre found).
+PATCH_GRID_ORDER = 0.4
+#: Rays that miss the centre found by more than this angle (deg) are left out, one by one.
+RAY_MISS_DEG = 2.0
+
+
+def _along(patch: np.ndarray, d: np.ndarray) -> float:
+    """A patch's grid order seen along the direction d: orthographic, as a patch spans a few
+    pixels and its rays are nearly parallel. Along a depth camera's ray its noise, which
+    lies along the rays, drops out, and its pixels' nearest neighbours lie along the image
+    axes (:func:`grid_order`)."""
+    a = perpendicular(d)
+    uv = np.stack([patch @ a, patch @ np.cross(d, a)], axis=1)
+    nn = cKDTree(uv).query(uv, k=2)[1][:, 1]
+    off = uv[nn] - uv
+    return float(abs(np.mean(np.exp(4j * np.arctan2(off[:, 1], off[:, 0])))))
+
+
+def _patch_ray(patch: np.ndarray, start: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """(the direction along which a patch shows its pixel grid best, the order there): a
+    coarse search on part of the patch over the directions within 80 deg of its normal (or
+    from ``start``, another patch's ray), then steps of 8, 4, 2 and 1 deg while the order
+    grows. The sign of the direction is not known: a grid looks the same from both sides."""
+    if start is None:
+        rel = patch - patch.mean(axis=0)
+        normal = np.linalg.eigh(rel.T @ rel)[1][:, 0]
+        dirs = fibonacci_sphere(160)
+        dirs = dirs[np.abs(dirs @ normal) > np.cos(np.radians(80.0))]
+        dirs = dirs * np.sign(dirs @ normal)[:, None]
+        coarse = patch[np.argsort(np.linalg.norm(rel, axis=1))[:COARSE_PATCH_POINTS]]
+        start = dirs[int(np.argmax([_along(coarse, d) for d in dirs]))]
+    best, order = start, _along(patch, start)
+    for step in np.tan(np.radians([8.0, 4.0, 2.0, 1.0])):
+        moved = True
+        while moved:
+            moved = False
+            a = perpendicular(best)
+            for e in (a, -a, np.cross(best, a), -np.cross(best, a)):
+                d = best + step * e
+                d /= np.linalg.norm(d)
+                o = _along(patch, d)
+                if o > order:
+                    best, order, moved = d, o, True
+                    break
+    return best, order
+
+
+def grid_viewpoint(points: np.ndarray) -> np.ndarray | None:
+    """The scanner's centre from the scan's pixel grid, or None where the scan shows none.
+
+    A depth camera's or a range scanner's points lie on its pixel rays, whatever frame the
+    scan was exported into. Along its own ray a small patch of the scan shows the pixel
+    grid (:func:`grid_order`); from other directions it does not. The rays of
+    ``GRID_PATCHES`` patches spread over the scan are found (:func:`_patch_ray`), and the
+    centre is the point nearest all of them (least squares; a ray that misses it by more
+    than ``RAY_MISS_DEG`` is left out). It stands only when the whole scan, seen from it,
+    lies on a pixel grid (``MIN_GRID_ORDER``)."""
+    pts = np.asarray(points, dtype=float)
+    k = min(GRID_PATCH_POINTS, len(pts))
+    if k < 30:
+        return None
+    middle = np.median(pts, axis=0)
+    sub = pts[_subsample(pts, 2000, 2)]
+    centres = [sub[int(np.argmin(np.linalg.norm(sub - middle, axis=1)))]]
+    far = np.linalg.norm(sub - centres[0], axis=1)
+    for _ in range(GRID_PATCHES - 1):  # spread out, halfway between the rim and the middle
+        i = int(np.argmax(far))
+        centres.append(0.5 * (sub[i] + centres[0]))
+        far = np.minimum(far, np.linalg.norm(sub - sub[i], axis=1))
+    rays: list[tuple[np.ndarray, np.ndarray]] = []
+    for c in centres:
+        patch = pts[np.argpartition(np.linalg.norm(pts - c, axis=1), k - 1)[:k]]
+        # the rays of a scan's patches lie within its field of view of each other
+        d, order = _patch_ray(patch, rays[0][1] if rays else None)
+        if order >= PATCH_GRID_ORDER:
+            rays.append((patch.mean(axis=0), d))
+        elif not rays:
+            return None  # no grid at the scan's middle
+    while len(rays) >= 3 and not _parallel(rays):
+        A = sum(np.eye(3) - np.outer(d, d) for _, d in rays)
+        b = sum((np.eye(3) - np.outer(d, d)) @ m for m, d in rays)
+        x = np.linalg.solve(A, b)
+        miss = [np.linalg.norm(np.cross(x - m, d)) / np.linalg.norm(x - m) for m, d in rays]
+        worst = int(np.argmax(miss))
+        if miss[worst] <= np.sin(np.radians(RAY_MISS_DEG)):
+            return x if grid_order(pts, x) >= MIN_GRID_ORDER else None
+        rays.pop(worst)
+    return None
+
+
+def _parallel(rays: list[tuple[np.ndarray, np.ndarray]]) -> bool:
+    """Whether the rays' directions lie within a quarter of ``RAY_MISS_DEG`` of one axis:
+    then where they meet is not determined (a scanner that samples along parallel rays)."""
+    A = sum(np.eye(3) - np.outer(d, d) for _, d in rays)
+    return bool(np.linalg.eigvalsh(A)[0] < len(rays) * np.sin(np.radians(RAY_MISS_DEG / 4)) ** 2)
+
+
 ORIGIN = "the scan frame's origin"
 ESTIMATED = "estimated from the scan's surfaces"
+#: Said of a viewpoint found from the scan's pixel grid (:func:`grid_viewpoint`).
+FROM_GRID = "found from the scan's pixel grid"
 
 
 def estimate_viewpoint(
