@@ -288,9 +288,14 @@ def _distinct(pr: Problem, T: np.ndarray, poses: list[np.ndarray], sym: Symmetri
 
 
 def _twins(
-    pr: Problem, screen: Scorer, scorer: Scorer, fine: list[np.ndarray], best, sym: Symmetries
+    pr: Problem,
+    screen: Scorer,
+    scorer: Scorer,
+    fine: list[np.ndarray],
+    best: np.ndarray,
+    sym: Symmetries,
 ):
-    """The poses and the best one's quarter and half turns (aligned), refined in the order
+    """The poses and the quarter and half turns of ``best`` (aligned), refined in the order
     the screen ranks them, leaving out any that is the same answer as one of the poses: the
     first always, each next one while the last one refined comes within three times the
     ambiguity margin of the best (``MAX_TURNS`` at most). A near-symmetric part's turns all
@@ -594,9 +599,7 @@ def _comes_close(pr: Problem, proposal: Proposal) -> bool:
     margin of the best on the screen (residuals only: they do not depend on the viewpoint)."""
     others = proposal.other_side[1]
     ranked, _ = pr.scorer(800).candidates(proposal.hypotheses + others, full=False)
-    return any(
-        c.evidence < CLOSE_EVIDENCE for c in ranked if _among(c.model2scanner, others)
-    )
+    return any(c.evidence < CLOSE_EVIDENCE for c in ranked if _among(c.model2scanner, others))
 
 
 def _slide_log_lr(pr: Problem, T: np.ndarray, H, sigma: float, sym: Symmetries, scorer: Scorer):

@@ -9,7 +9,9 @@ Registration decides from these, not from constants of one scanner:
   isolated (flying pixels, mixed returns), which no pose can explain;
 - the viewpoint, when the user gives none, is the scan frame's origin when
   that origin can have seen the scan (a depth camera's or a scanner's own
-  frame), else a point far along the direction the scan's surfaces face.
+  frame), else a point far along the direction the scan's surfaces face; a
+  scan exported into another frame still shows its scanner's pixel grid,
+  from which the scanner's centre can be found (:func:`grid_viewpoint`).
 """
 
 from __future__ import annotations
@@ -236,7 +238,12 @@ def grid_order(points: np.ndarray, viewpoint: np.ndarray) -> float:
     neighbours of a point are the pixels beside it, along the image axes, and the order is
     high. Seen from anywhere else, or from a scanner that samples no grid, the directions
     spread and the order is low."""
-    uv = _image_plane(points, viewpoint)[0]
+    return _nn_order(_image_plane(points, viewpoint)[0])
+
+
+def _nn_order(uv: np.ndarray) -> float:
+    """The four-fold order of the directions from points on a plane to their nearest
+    neighbours (1 on a square grid, near 0 on scattered points)."""
     nn = cKDTree(uv).query(uv, k=2)[1][:, 1]
     off = uv[nn] - uv
     return float(abs(np.mean(np.exp(4j * np.arctan2(off[:, 1], off[:, 0])))))
@@ -268,10 +275,7 @@ def _along(patch: np.ndarray, d: np.ndarray) -> float:
     lies along the rays, drops out, and its pixels' nearest neighbours lie along the image
     axes (:func:`grid_order`)."""
     a = perpendicular(d)
-    uv = np.stack([patch @ a, patch @ np.cross(d, a)], axis=1)
-    nn = cKDTree(uv).query(uv, k=2)[1][:, 1]
-    off = uv[nn] - uv
-    return float(abs(np.mean(np.exp(4j * np.arctan2(off[:, 1], off[:, 0])))))
+    return _nn_order(np.stack([patch @ a, patch @ np.cross(d, a)], axis=1))
 
 
 def _patch_ray(patch: np.ndarray, start: np.ndarray | None = None) -> tuple[np.ndarray, float]:
@@ -334,23 +338,20 @@ def grid_viewpoint(points: np.ndarray) -> np.ndarray | None:
             rays.append((patch.mean(axis=0), d))
         elif not rays:
             return None  # no grid at the scan's middle
-    while len(rays) >= 3 and not _parallel(rays):
-        A = sum(np.eye(3) - np.outer(d, d) for _, d in rays)
-        b = sum((np.eye(3) - np.outer(d, d)) @ m for m, d in rays)
-        x = np.linalg.solve(A, b)
+    while len(rays) >= 3:
+        # the point nearest all rays: sum (I - d d^T)(x - m) = 0
+        P = [np.eye(3) - np.outer(d, d) for _, d in rays]
+        A = sum(P)
+        if np.linalg.eigvalsh(A)[0] < len(rays) * np.sin(np.radians(RAY_MISS_DEG / 4)) ** 2:
+            return None  # the rays are as good as parallel (a scanner sampling along
+            # parallel rays): where they meet is not determined
+        x = np.linalg.solve(A, sum(Pk @ m for Pk, (m, _) in zip(P, rays, strict=True)))
         miss = [np.linalg.norm(np.cross(x - m, d)) / np.linalg.norm(x - m) for m, d in rays]
         worst = int(np.argmax(miss))
         if miss[worst] <= np.sin(np.radians(RAY_MISS_DEG)):
             return x if grid_order(pts, x) >= MIN_GRID_ORDER else None
         rays.pop(worst)
     return None
-
-
-def _parallel(rays: list[tuple[np.ndarray, np.ndarray]]) -> bool:
-    """Whether the rays' directions lie within a quarter of ``RAY_MISS_DEG`` of one axis:
-    then where they meet is not determined (a scanner that samples along parallel rays)."""
-    A = sum(np.eye(3) - np.outer(d, d) for _, d in rays)
-    return bool(np.linalg.eigvalsh(A)[0] < len(rays) * np.sin(np.radians(RAY_MISS_DEG / 4)) ** 2)
 
 
 ORIGIN = "the scan frame's origin"
