@@ -224,9 +224,9 @@ def reachable_span(
 ) -> Span:
     """The longest contiguous run of a pose sequence the robot can follow on one branch.
 
-    Of 16 poses spread along the sequence, those a multi-start IK solves
-    give up to three seeds (the first, the middle and the last of them,
-    which may lie on different configuration branches); from each the
+    Of the poses IK solves (:func:`_solved`: all of them with a closed form, else 16
+    spread along the sequence by a multi-start IK), the first, the middle and the last
+    give up to three seeds (which may lie on different configuration branches); from each the
     poses are solved as one trajectory both ways, and the longest feasible
     run wins. A pose is feasible when it is solved within the joint limits
     and, with ``velocity_mm_s``, when the joint speeds that moving the
@@ -245,14 +245,33 @@ def reachable_span(
         feasible=np.zeros(n, bool),
         joints=np.full((n, robot.dof), np.nan),
     )
-    probe = np.unique(np.linspace(0, n - 1, min(n, 16)).round().astype(int))
-    first = robot.ik(P[probe], frame, q0=q_start)
-    hits = np.flatnonzero(first.success)
-    for k in sorted({hits[0], hits[len(hits) // 2], hits[-1]}) if len(hits) else []:
-        run = _span_from(robot, P, frame, velocity_mm_s, int(probe[k]), first.joints[k])
+    index, joints = _solved(robot, P, frame, q_start)
+    for k in sorted({0, len(index) // 2, len(index) - 1}) if len(index) else []:
+        run = _span_from(robot, P, frame, velocity_mm_s, int(index[k]), joints[k])
         if run.length > best.length:
             best = run
     return best
+
+
+def _solved(robot, P: np.ndarray, frame: str, q_start=None) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, joints) of the poses of a sequence that IK solves within the joint limits:
+    every pose, on the branch nearest ``q_start`` (else the middle of the joint ranges), for
+    an arm with a closed form; 16 poses spread along the sequence by the multi-start IK
+    otherwise. The closed form also finds a run shorter than the spread's spacing, and
+    poses near the edge of the reach where Gauss-Newton from a guess does not converge."""
+    if robot.has_closed_form:
+        sols = robot.ik_closed_form(P, frame)  # (n, 8, dof), NaN where a branch has none
+        flat = sols.reshape(-1, robot.dof)
+        ok = np.all(np.isfinite(flat), axis=1)
+        ok[ok] = robot.within_limits(flat[ok])
+        ok = ok.reshape(sols.shape[:2])
+        ref = (robot.lower + robot.upper) / 2 if q_start is None else np.asarray(q_start, float)
+        dist = np.where(ok, np.linalg.norm(np.nan_to_num(sols) - ref, axis=2), np.inf)
+        index = np.flatnonzero(ok.any(axis=1))
+        return index, sols[index, np.argmin(dist[index], axis=1)]
+    probe = np.unique(np.linspace(0, len(P) - 1, min(len(P), 16)).round().astype(int))
+    first = robot.ik(P[probe], frame, q0=q_start)
+    return probe[first.success], first.joints[first.success]
 
 
 def _span_from(robot, P, frame, velocity_mm_s, seed: int, q_seed: np.ndarray) -> Span:

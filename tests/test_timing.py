@@ -53,3 +53,35 @@ def test_empty_and_clipped_windows():
         box_window([0, 0, 0], 33.8, (-300.0, 300.0), direction=(0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="dt"):
         window_times(inside, 0.0)
+
+
+def test_a_short_run_at_the_edge_of_the_reach_is_found():
+    """A UR5 cell (belt at 41.5 mm/s along (0.64, -0.76, -0.03)) whose camera pose for the
+    plate is reachable when the scan is taken and leaves the arm's reach within 2 s, before
+    the next of 16 poses spread over the horizon. The closed form solves every pose, so the
+    run is found; before, the multi-start IK missed the first pose near the edge of the
+    reach and the plan said the robot reaches no camera pose (one-off: 1 of 18 random
+    cells). Every pose in the window is reproduced by forward kinematics within the limits."""
+    from iiir.robot import Robot
+    from iiir.timing import robot_window
+
+    robot = Robot("ur5")
+    # the plan's camera pose for the plate in that cell, as `iiir plan` wrote it
+    camera2robot_t0 = np.array(
+        [
+            [0.9964189977583141, -0.04361785347922603, 0.0724338578579221, 552.6576568349454],
+            [-0.08423233616529867, -0.43755134244498783, 0.8952394854276285, -392.6351291341929],
+            [-0.007354892959996767, -0.8981349038883044, -0.4396585038039106, 186.54622743664765],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+    direction = np.array([0.6438523073188642, -0.7644826829504252, -0.03194422998124161])
+    speed = 41.549626185477464
+    w = robot_window(robot, camera2robot_t0, speed, direction, horizon_s=120.0, step_s=0.5)
+    assert w.ok and w.t1 == 0.0 and 0.5 <= w.t2 < 8.0, (w.status, w.reason, w.t2)
+    t = np.arange(0.0, w.t2 + 1e-9, 0.5)
+    poses = carried_poses(camera2robot_t0, t, speed, direction)
+    solved = robot.ik_trajectory(poses, "camera", q_start=w.detail.q_t1)
+    assert solved.success.all() and robot.within_limits(solved.joints).all()
+    reached = robot.fk(solved.joints, "camera")
+    np.testing.assert_allclose(reached[:, :3, 3], poses[:, :3, 3], atol=0.01)
