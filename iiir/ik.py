@@ -446,6 +446,26 @@ def closed_form(robot, poses, frame: str = "flange", only: int | None = None) ->
     return _CLOSED_FORM[robot.name](robot, flange_targets(robot, poses, frame), only)
 
 
+def nearest_closed_form(
+    robot, poses, frame: str = "flange", reference=None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per pose, the closed-form solution within the joint limits nearest ``reference``
+    (default the middle of the joint ranges): (joints (N, 6), NaN where none; solved (N,)).
+    Unlike a Gauss-Newton start, it misses no pose the arm reaches, near the edge of the
+    reach included."""
+    sols = closed_form(robot, poses, frame)
+    flat = sols.reshape(-1, robot.dof)
+    ok = np.all(np.isfinite(flat), axis=1)
+    ok[ok] = robot.within_limits(flat[ok])
+    ok = ok.reshape(sols.shape[:2])
+    ref = (robot.lower + robot.upper) / 2 if reference is None else np.asarray(reference, float)
+    dist = np.where(ok, np.linalg.norm(np.nan_to_num(sols) - ref, axis=2), np.inf)
+    solved = ok.any(axis=1)
+    joints = sols[np.arange(len(sols)), np.argmin(dist, axis=1)]
+    joints[~solved] = np.nan
+    return joints, solved
+
+
 def _closed_form_ur5(robot, targets: np.ndarray, only: int | None = None) -> np.ndarray:
     """The UR5's eight branches (N, 8, 6; NaN where a branch has none; ``only`` as for the
     IRB 2400).

@@ -13,7 +13,7 @@ from typing import Literal
 import numpy as np
 
 from .frames import check_transform
-from .ik import check_poses
+from .ik import check_poses, nearest_closed_form
 
 
 def carried_poses(
@@ -255,20 +255,13 @@ def reachable_span(
 
 def _solved(robot, P: np.ndarray, frame: str, q_start=None) -> tuple[np.ndarray, np.ndarray]:
     """(indices, joints) of the poses of a sequence that IK solves within the joint limits:
-    every pose, on the branch nearest ``q_start`` (else the middle of the joint ranges), for
+    every pose, on the branch nearest ``q_start`` (:func:`iiir.ik.nearest_closed_form`), for
     an arm with a closed form; 16 poses spread along the sequence by the multi-start IK
     otherwise. The closed form also finds a run shorter than the spread's spacing, and
     poses near the edge of the reach where Gauss-Newton from a guess does not converge."""
     if robot.has_closed_form:
-        sols = robot.ik_closed_form(P, frame)  # (n, 8, dof), NaN where a branch has none
-        flat = sols.reshape(-1, robot.dof)
-        ok = np.all(np.isfinite(flat), axis=1)
-        ok[ok] = robot.within_limits(flat[ok])
-        ok = ok.reshape(sols.shape[:2])
-        ref = (robot.lower + robot.upper) / 2 if q_start is None else np.asarray(q_start, float)
-        dist = np.where(ok, np.linalg.norm(np.nan_to_num(sols) - ref, axis=2), np.inf)
-        index = np.flatnonzero(ok.any(axis=1))
-        return index, sols[index, np.argmin(dist[index], axis=1)]
+        joints, solved = nearest_closed_form(robot, P, frame, q_start)
+        return np.flatnonzero(solved), joints[solved]
     probe = np.unique(np.linspace(0, len(P) - 1, min(len(P), 16)).round().astype(int))
     first = robot.ik(P[probe], frame, q0=q_start)
     return probe[first.success], first.joints[first.success]

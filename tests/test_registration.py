@@ -589,7 +589,7 @@ def test_bad_registration_inputs(models):
 def test_pixels_without_a_return_at_the_origin_are_left_out(models):
     """A depth camera writes a pixel without a return as its frame's origin. With 30 % of
     such points added, a scan registers as it does without them (one-off: before, 6 of 6
-    scans failed or came back ambiguous), and the result says how many were left out."""
+    scans failed), and the result says how many were left out."""
     for part in ("bracket", "panel"):
         model = _model(models, part)
         ls = next(iter(evaluation.depth_scans([part], [0])))

@@ -545,7 +545,7 @@ def _origin_sees_through(result: dict, view_info: dict, scan: np.ndarray) -> boo
         view_info["source"] == ORIGIN
         and result["status"] == "failed"
         and result["candidates"][0].seen_through > MAX_SEEN_THROUGH
-        and grid_order(scan, np.zeros(3)) < MIN_GRID_ORDER
+        and _unconfirmed(view_info, scan)
     )
 
 
