@@ -48,7 +48,7 @@ from .registration import (
 )
 from .registration.scanstats import estimate_viewpoint, scan_spacing
 from .registration.steps import auto_voxel, clean_scan, measured
-from .registration.verify import MIN_LOG_LR
+from .registration.verify import MIN_LOG_LR, MIN_TWIN_LOG_LR, TWIN_TURN_DEG
 from .scanner import ScannerModel, scan_part
 
 #: A pose is right within these of the reference (the issue's real-data criterion).
@@ -516,6 +516,19 @@ def registration_records(summary: list[dict], rows: list[dict]) -> list[dict[str
             "improved": MIN_LOG_LR,
             "note": "'very strong' evidence on Kass and Raftery's scale, over the scan's "
             "effective number of independent points (not fitted to the study)",
+        }
+    )
+    rec.append(
+        {
+            "quantity": "a near-symmetric twin told apart: 2 log LR at least",
+            "kind": "fitted",
+            "unit": "",
+            "paper": None,
+            "reproduced": None,
+            "improved": MIN_TWIN_LOG_LR,
+            "note": f"for a rival turned by more than {TWIN_TURN_DEG:g} deg: fitted to 400 "
+            "registrations of cut-short depth-camera scans, where twins came back ok and wrong "
+            "at 12.0 to 15.1",
         }
     )
     return rec

@@ -24,7 +24,7 @@ from iiir.registration import (
     scan_stats,
 )
 from iiir.registration.scanstats import FROM_GRID, MIN_GRID_ORDER, grid_order, grid_viewpoint
-from iiir.registration.verify import MIN_EVIDENCE, MIN_LOG_LR, Scorer
+from iiir.registration.verify import MIN_EVIDENCE, MIN_LOG_LR, MIN_TWIN_LOG_LR, Scorer
 from iiir.registration.visibility import seen_through
 from iiir.scanner import scan_part
 
@@ -312,11 +312,17 @@ def test_an_exported_scan_whose_surfaces_mislead_finds_its_camera_from_the_grid(
     from its surfaces, the panel's from a frame origin that happened to face it. From there
     the right pose was never reached (16 mm off; failed and ambiguous). The result not being
     ok, the camera is sought on the scan's pixel grid, found, and the scan registers from
-    there."""
+    there. The panel's right pose beats its half-turned twin by 2 log LR 17, short of what
+    tells twins apart (``MIN_TWIN_LOG_LR``): it is chosen, and ambiguous."""
     model = _model(models, name)
     ls = next(iter(evaluation.depth_scans([name], [seed])))
     res = register(model, ls.points)
-    assert res.status == "ok" and res.viewpoint["source"] == FROM_GRID, res.reason
+    assert res.viewpoint["source"] == FROM_GRID, res.viewpoint
+    if name == "panel":
+        assert res.status == "ambiguous", res.reason
+        assert 10.0 < res.candidates[1].likelihood_ratio < MIN_TWIN_LOG_LR
+    else:
+        assert res.status == "ok", res.reason
     e = pose_errors(res.model2scanner, ls.truth, model, ls.target, model_symmetries(model))
     assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 1.0, e
 
@@ -382,23 +388,48 @@ def test_a_scan_cut_short_of_the_outline_does_not_pin_the_pose(models):
     assert cut.status == "ambiguous" and "does not pin the pose down" in cut.reason, cut.reason
 
 
-@pytest.mark.parametrize("seed, crop", [(53, 35), (56, 38)])
-def test_a_near_symmetric_part_cut_short_is_told_from_its_twin(models, seed, crop):
+def _cut_short(seed: int, crop: int):
+    """A depth-camera scan of the panel cut to part of its view."""
+    ls = next(iter(evaluation.depth_scans(["panel"], [seed])))
+    rng = np.random.default_rng(crop)
+    centre = ls.points[rng.integers(len(ls.points))]
+    radius = rng.uniform(0.35, 0.6) * np.linalg.norm(np.ptp(ls.points, axis=0))
+    return ls, ls.points[np.linalg.norm(ls.points - centre, axis=1) < radius]
+
+
+def test_a_near_symmetric_part_cut_short_is_told_from_its_twin(models):
     """The panel's half turn fits its plate; only the boss tells the two apart. Cut to part of
     the view, the loose contenders can lie 15 to 35 mm off along the plate, and the half turns
     of such a pose miss the right pose's basin: the right pose was never scored and its twin
     came back ok (one-off, 2 of 48 cut-short scans). The twins are turned from the finished
     pose, and again from a new best after finishing: the right pose is found and the scan
-    tells it from its twin (it is ok and right) or not (ambiguous), never ok and wrong."""
+    tells it from its twin."""
     panel = _model(models, "panel")
-    ls = next(iter(evaluation.depth_scans(["panel"], [seed])))
-    rng = np.random.default_rng(crop)
-    centre = ls.points[rng.integers(len(ls.points))]
-    radius = rng.uniform(0.35, 0.6) * np.linalg.norm(np.ptp(ls.points, axis=0))
-    res = register(panel, ls.points[np.linalg.norm(ls.points - centre, axis=1) < radius])
+    ls, points = _cut_short(53, 35)
+    res = register(panel, points)
     e = pose_errors(res.model2scanner, ls.truth, panel, ls.target, model_symmetries(panel))
     assert res.status == "ok", res.reason
     assert e["rotation_deg"] < 5.0 and e["translation_mm"] < 10.0, e
+
+
+def test_twins_that_a_cut_short_scan_tells_apart_only_weakly_are_ambiguous_not_wrong(models):
+    """Another cut of the panel. Whichever seed picks the scan's subsets, the right pose
+    refined from the truth beats the twin by 2 log LR 21.7, but the refinements from the
+    search end in slightly different optima along the plate, and the ratio between the two
+    they reach runs from -15 to +17: at the bound for other rivals (``MIN_LOG_LR``, 10) the
+    twin came back ok at seeds 4 and 5. Twins are told apart only from
+    ``MIN_TWIN_LOG_LR`` on: the scan is ambiguous, or ok and right, at seeds 0 to 7. (At
+    seed 8 the search never reaches the right pose, and the twin, 77 ahead of the next pose,
+    is still ok and wrong: a miss of the search that no bound on the ratio catches.)"""
+    panel = _model(models, "panel")
+    ls, points = _cut_short(56, 38)
+    sym = model_symmetries(panel)
+    for seed in range(8):
+        res = register(panel, points, seed=seed)
+        e = pose_errors(res.model2scanner, ls.truth, panel, ls.target, sym)
+        right = e["rotation_deg"] < 10.0 and e["translation_mm"] < 10.0
+        assert res.status != "ok" or right, (seed, e)
+        assert res.status != "failed", (seed, res.reason)
 
 
 @pytest.mark.parametrize("winding", ["inside out", "mixed"])

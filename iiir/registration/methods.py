@@ -669,6 +669,7 @@ def _grade(
         pr.noise_mm,
         refined,
         lambda: _slide_log_lr(pr, chosen.model2scanner, H, sigma, sym, scorer),
+        sym,
     )
     pose = (
         chosen.model2scanner

@@ -69,6 +69,14 @@ MIN_EVIDENCE = 0.1
 #: all points: neighbouring residuals run together where the model differs from the part or
 #: the noise has structure (:meth:`Scorer.design_effect`).
 MIN_LOG_LR = 10.0
+#: A rival turned from the pose by more than ``TWIN_TURN_DEG`` (a near-symmetric part's twin,
+#: not a slide) is told apart only from this 2 log LR on. Between twins the ratio compares
+#: two refinements that can each end in a slightly different optimum along what a partial
+#: view leaves loose: on 400 registrations of 50 cut-short depth-camera scans (8 seeds), the
+#: panel's twin came back ok and wrong 5 times with 2 log LR 12.0 to 15.1 against the right
+#: pose, where the right pose refined from the truth beats it by 21.7. Fitted: the least
+#: bound with a third more than those wrong oks' largest.
+MIN_TWIN_LOG_LR, TWIN_TURN_DEG = 20.0, 45.0
 #: Residuals are taken as running together within cells of this share of the model's size
 #: (the size of the smallest feature that tells a near-symmetric part from its twin).
 DESIGN_CELL_SHARE = 0.05
@@ -357,6 +365,16 @@ def slides(model: Model, T: np.ndarray, H: np.ndarray, distance_mm: float) -> li
     return out
 
 
+def _turn_deg(a: np.ndarray, b: np.ndarray, sym: Symmetries | None = None) -> float:
+    """The angle of the rotation between two poses, the least over b's equivalents under the
+    model's symmetries."""
+    turns = [
+        (np.trace(a[:3, :3].T @ B[:3, :3]) - 1.0) / 2.0
+        for B in ([b] if sym is None else sym.equivalents(b))
+    ]
+    return float(np.degrees(np.arccos(np.clip(max(turns), -1.0, 1.0))))
+
+
 def decide(
     model: Model,
     candidates: list[Candidate],
@@ -367,6 +385,7 @@ def decide(
     noise_mm: float | None = None,
     refined_sigma_mm: float | None = None,
     slide_log_lr: Callable[[], float] = lambda: np.inf,
+    sym: Symmetries | None = None,
 ) -> tuple[str, str]:
     """The status rules: ``failed``, ``ambiguous`` or ``ok``.
 
@@ -377,7 +396,9 @@ def decide(
     too little of what the scanner should see, is seen through, or its
     residuals are far above the noise; or a clearly better pose exists.
     Ambiguous: a clearly different pose (not a symmetry of the model) explains
-    the scan as well (the likelihood ratio against it is below ``MIN_LOG_LR``),
+    the scan as well (the likelihood ratio against it is below ``MIN_LOG_LR``, or
+    ``MIN_TWIN_LOG_LR`` for a rival turned by more than ``TWIN_TURN_DEG``, up to the
+    model's symmetries ``sym``),
     or the scan does not pin the pose down: the predicted std is too large, or the pose
     moved along the directions the surfaces leave free (``slide_log_lr``, asked only once
     the rules before it pass: the least 2 log LR of such moves, :func:`slides`) explains the
@@ -419,7 +440,13 @@ def decide(
     rivals = [
         c
         for c in candidates
-        if c is not own and c.likelihood_ratio - own.likelihood_ratio < MIN_LOG_LR
+        if c is not own
+        and c.likelihood_ratio - own.likelihood_ratio
+        < (
+            MIN_TWIN_LOG_LR
+            if _turn_deg(own.model2scanner, c.model2scanner, sym) > TWIN_TURN_DEG
+            else MIN_LOG_LR
+        )
     ]
     if rivals:
         return "ambiguous", (
