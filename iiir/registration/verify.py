@@ -72,8 +72,8 @@ MIN_LOG_LR = 10.0
 #: A rival turned from the pose by more than ``TWIN_TURN_DEG`` (a near-symmetric part's twin,
 #: not a slide) is told apart only from this 2 log LR on. Between twins the ratio compares
 #: two refinements that can each end in a slightly different optimum along what a partial
-#: view leaves loose: on 400 registrations of 50 cut-short depth-camera scans (8 seeds), the
-#: panel's twin came back ok and wrong 5 times with 2 log LR 12.0 to 15.1 against the right
+#: view leaves loose: on 384 registrations of 48 cut-short depth-camera scans (8 seeds), the
+#: panel's twin came back ok and wrong 3 times with 2 log LR 12.0 to 15.1 against the right
 #: pose, where the right pose refined from the truth beats it by 21.7. Fitted: the least
 #: bound with a third more than those wrong oks' largest.
 MIN_TWIN_LOG_LR, TWIN_TURN_DEG = 20.0, 45.0
