@@ -658,3 +658,23 @@ def test_the_units_do_not_matter(units_per_mm):
         e = pose_errors(back, a.model2scanner if mesh else ls.truth, mm)
         bound = 0.1 if mesh else 1.0
         assert e["rotation_deg"] < bound and e["translation_mm"] < bound, (name, e)
+
+
+def test_a_twin_is_a_rival_turned_by_more_than_the_bound_up_to_the_models_symmetries(models):
+    """A half turn of the box about its axis is one of its symmetries: a rival so turned is a
+    slide (its least turn is that of the move itself, 3 deg here), not a twin; the notched
+    block has no such symmetry, and the same rival is a twin turned by 180 deg."""
+    from iiir.registration.verify import TWIN_TURN_DEG, _turn_deg
+
+    T = make_transform(
+        Rotation.from_euler("xyz", [20, -30, 40], degrees=True).as_matrix(), [5, 0, 600]
+    )
+    for name, turn in [("box", 3.0), ("notched_block", 177.0)]:
+        model = _model(models, name)
+        sym = model_symmetries(model)
+        c = model.centroid
+        R = Rotation.from_euler("z", 177.0, degrees=True).as_matrix()
+        rival = T @ make_transform(R, c - R @ c)
+        assert _turn_deg(T, rival) == pytest.approx(177.0, abs=1e-6)
+        assert _turn_deg(T, rival, sym) == pytest.approx(turn, abs=0.5), name
+        assert (_turn_deg(T, rival, sym) > TWIN_TURN_DEG) == (name == "notched_block")

@@ -74,8 +74,8 @@ MIN_LOG_LR = 10.0
 #: two refinements that can each end in a slightly different optimum along what a partial
 #: view leaves loose: on 384 registrations of 48 cut-short depth-camera scans (8 seeds), the
 #: panel's twin came back ok and wrong 3 times with 2 log LR 12.0 to 15.1 against the right
-#: pose, where the right pose refined from the truth beats it by 21.7. Fitted: the least
-#: bound with a third more than those wrong oks' largest.
+#: pose, where the right pose refined from the truth beats it by 21.7. Fitted: about a third
+#: above the largest of those wrong oks.
 MIN_TWIN_LOG_LR, TWIN_TURN_DEG = 20.0, 45.0
 #: Residuals are taken as running together within cells of this share of the model's size
 #: (the size of the smallest feature that tells a near-symmetric part from its twin).
