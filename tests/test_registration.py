@@ -418,13 +418,15 @@ def test_twins_that_a_cut_short_scan_tells_apart_only_weakly_are_ambiguous_not_w
     search end in slightly different optima along the plate, and the ratio between the two
     they reach runs from -15 to +17: at the bound for other rivals (``MIN_LOG_LR``, 10) the
     twin came back ok at seeds 4 and 5. Twins are told apart only from
-    ``MIN_TWIN_LOG_LR`` on: the scan is ambiguous, or ok and right, at seeds 0 to 7. (At
-    seed 8 the search never reaches the right pose, and the twin, 77 ahead of the next pose,
-    is still ok and wrong: a miss of the search that no bound on the ratio catches.)"""
+    ``MIN_TWIN_LOG_LR`` on. At seed 8 the search never reached the right pose: the screen
+    ranked the quarter turns of the near-square plate above its half turns, and the twin,
+    77 ahead of the next pose, was ok and wrong whatever the bound. The half turns are
+    near-symmetries of the panel and are refined first. The scan is ambiguous, or ok and
+    right, at every seed."""
     panel = _model(models, "panel")
     ls, points = _cut_short(56, 38)
     sym = model_symmetries(panel)
-    for seed in range(8):
+    for seed in range(12):
         res = register(panel, points, seed=seed)
         e = pose_errors(res.model2scanner, ls.truth, panel, ls.target, sym)
         right = e["rotation_deg"] < 10.0 and e["translation_mm"] < 10.0
@@ -678,3 +680,13 @@ def test_a_twin_is_a_rival_turned_by_more_than_the_bound_up_to_the_models_symmet
         assert _turn_deg(T, rival) == pytest.approx(177.0, abs=1e-6)
         assert _turn_deg(T, rival, sym) == pytest.approx(turn, abs=0.5), name
         assert (_turn_deg(T, rival, sym) > TWIN_TURN_DEG) == (name == "notched_block")
+
+
+def test_a_plates_half_turns_are_its_near_twins_and_a_bunnys_turns_are_not(models):
+    """The panel's half turns put it on itself within 0.1 % of its size (only the boss
+    moves), its quarter turns 6 to 21 %; no turn of the bunny comes within 5 %."""
+    from iiir.registration.methods import TWIN_ANGLES, near_twins
+
+    panel = near_twins(_model(models, "panel"))
+    assert panel.tolist() == [a == 180.0 for _ in range(3) for a in TWIN_ANGLES]
+    assert not near_twins(evaluation.study_models(["bunny"])["bunny"]).any()

@@ -97,6 +97,10 @@ SLIDE_SHARE = 2 * DISTINCT_POSE_SHARE
 #: At most this many turned twins of the best pose are refined (the half turns about the
 #: three axes of a nearly box-symmetric part).
 MAX_TURNS = 3
+#: A turn is a near-symmetry of the model when the turned model lies on itself within this
+#: share of its size (RMS): the panel's half turns (0.001; its quarter turns 0.06 to 0.21,
+#: the bunny's turns 0.055 and more).
+NEAR_TWIN_SHARE = 0.02
 #: Twins are refined for the best pose, and again for a new best after finishing (at most
 #: this many rounds).
 TWIN_ROUNDS = 2
@@ -161,11 +165,34 @@ def principal_turns(model: Model, angles=(90.0, 180.0, 270.0, -20.0, -10.0, 10.0
     return turns
 
 
+TWIN_ANGLES = (90.0, 180.0, 270.0)
+
+
 def _turned(pr: Problem, T: np.ndarray) -> list[np.ndarray]:
     """The quarter and half turns of a pose about the model's axes, aligned (in one batch)."""
-    turns = np.stack([T @ R for R in principal_turns(pr.model, (90.0, 180.0, 270.0))])
+    turns = np.stack([T @ R for R in principal_turns(pr.model, TWIN_ANGLES)])
     R, t = align_batch(pr.model, pr.scan, turns[:, :3, :3], turns[:, :3, 3], pr.voxel, seed=pr.seed)
     return [make_transform(R[i], t[i]) for i in range(len(R))]
+
+
+def near_twins(model: Model) -> np.ndarray:
+    """Which of the turns of :func:`_turned` are near-symmetries of the model: the turned
+    model lies on itself within ``NEAR_TWIN_SHARE`` of its size (RMS), as a plate with a
+    boss does under its half turns, and the turn is not one of the model's own symmetries
+    (another pose, not the same one; cached)."""
+    c = model.cache()
+    if "near_twins" not in c:
+        P, sym = model.pose_samples(), model_symmetries(model)
+        other = DISTINCT_POSE_SHARE * model.scale_mm
+        c["near_twins"] = np.array(
+            [
+                np.sqrt(np.mean(model.distance(apply_transform(R, P)) ** 2))
+                < NEAR_TWIN_SHARE * model.scale_mm
+                and symmetric_distance(model, R, np.eye(4), sym) > other
+                for R in principal_turns(model, TWIN_ANGLES)
+            ]
+        )
+    return c["near_twins"]
 
 
 def _general(pr: Problem) -> Proposal:
@@ -300,16 +327,25 @@ def _twins(
     first always, each next one while the last one refined comes within three times the
     ambiguity margin of the best (``MAX_TURNS`` at most). A near-symmetric part's turns all
     explain the scan about equally well and the right pose may be any of them; a part
-    without such twins stops after one."""
-    ranked, _ = screen.candidates(_turned(pr, best), full=False)
+    without such twins stops after one. The turns that are near-symmetries of the model
+    (:func:`near_twins`) come first and are all refined: the screen's coarse poses cannot
+    rank them."""
+    turned = _turned(pr, best)
+    near = {id(T) for T, n in zip(turned, near_twins(pr.model), strict=True) if n}
+    ranked, _ = screen.candidates(turned, full=False)
+    # a near-symmetry's twin first: on a partial view the screen can rank a quarter turn
+    # of a near-square plate above the half turn that is the right pose
+    ranked.sort(key=lambda c: id(c.model2scanner) not in near)
+    go_on = True  # the first always; the next while the last one refined came close
     for k, c in enumerate(c for c in ranked if _distinct(pr, c.model2scanner, fine, sym)):
+        if not (go_on or id(c.model2scanner) in near):
+            break
         new = refine_distinct(pr, [c.model2scanner], sym, done=fine)
         fine = fine + new
-        if k + 1 == MAX_TURNS or not new:
+        if k + 1 == MAX_TURNS:
             break
         evidence = {id(d.model2scanner): d.evidence for d in scorer.candidates(fine, False)[0]}
-        if evidence[id(new[0])] >= CLOSE_EVIDENCE:
-            break
+        go_on = bool(new) and evidence[id(new[0])] < CLOSE_EVIDENCE
     return fine
 
 
