@@ -97,6 +97,8 @@ SLIDE_SHARE = 2 * DISTINCT_POSE_SHARE
 #: At most this many turned twins of the best pose are refined (the half turns about the
 #: three axes of a nearly box-symmetric part).
 MAX_TURNS = 3
+#: A pose's twins are its turns by these angles about the model's axes.
+TWIN_ANGLES = (90.0, 180.0, 270.0)
 #: A turn is a near-symmetry of the model when the turned model lies on itself within this
 #: share of its size (RMS): the panel's half turns (0.001; its quarter turns 0.06 to 0.21,
 #: the bunny's turns 0.055 and more).
@@ -163,9 +165,6 @@ def principal_turns(model: Model, angles=(90.0, 180.0, 270.0, -20.0, -10.0, 10.0
             R = Rotation.from_rotvec(np.radians(angle) * axis).as_matrix()
             turns.append(make_transform(R, c - R @ c))
     return turns
-
-
-TWIN_ANGLES = (90.0, 180.0, 270.0)
 
 
 def _turned(pr: Problem, T: np.ndarray) -> list[np.ndarray]:
@@ -344,9 +343,13 @@ def _twins(
         fine = fine + new
         if k + 1 == MAX_TURNS:
             break
-        evidence = {id(d.model2scanner): d.evidence for d in scorer.candidates(fine, False)[0]}
-        go_on = bool(new) and evidence[id(new[0])] < CLOSE_EVIDENCE
+        go_on = bool(new) and _evidence(scorer, fine, new[0]) < CLOSE_EVIDENCE
     return fine
+
+
+def _evidence(scorer: Scorer, poses: list[np.ndarray], T: np.ndarray) -> float:
+    """The evidence against T, one of the poses, on the scorer's residuals."""
+    return next(c.evidence for c in scorer.candidates(poses, False)[0] if c.model2scanner is T)
 
 
 def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Scorer]:
