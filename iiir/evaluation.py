@@ -527,8 +527,8 @@ def registration_records(summary: list[dict], rows: list[dict]) -> list[dict[str
             "reproduced": None,
             "improved": MIN_TWIN_LOG_LR,
             "note": f"for a rival turned by more than {TWIN_TURN_DEG:g} deg: fitted to 384 "
-            "registrations of 48 cut-short depth-camera scans, where twins came back ok and wrong "
-            "at 12.0 to 15.1",
+            "registrations of 48 cut-short depth-camera scans (a one-off probe), where twins "
+            "came back ok and wrong at 12.0 to 15.1",
         }
     )
     return rec

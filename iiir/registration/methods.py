@@ -101,7 +101,7 @@ MAX_TURNS = 3
 TWIN_ANGLES = (90.0, 180.0, 270.0)
 #: A turn is a near-symmetry of the model when the turned model lies on itself within this
 #: share of its size (RMS): the panel's half turns (0.001; its quarter turns 0.06 to 0.21,
-#: the bunny's turns 0.055 and more).
+#: the bunny's turns 0.055 and more; one-off, the test checks only which turns pass).
 NEAR_TWIN_SHARE = 0.02
 #: Twins are refined for the best pose, and again for a new best after finishing (at most
 #: this many rounds).

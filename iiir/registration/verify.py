@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..frames import apply_transform, invert_transform
+from ..frames import apply_transform, invert_transform, rotation_angle
 from .model import Model, cell_keys
 from .scanstats import ScanStats
 from .steps import subsample
@@ -72,10 +72,10 @@ MIN_LOG_LR = 10.0
 #: A rival turned from the pose by more than ``TWIN_TURN_DEG`` (a near-symmetric part's twin,
 #: not a slide) is told apart only from this 2 log LR on. Between twins the ratio compares
 #: two refinements that can each end in a slightly different optimum along what a partial
-#: view leaves loose: on 384 registrations of 48 cut-short depth-camera scans (8 seeds), the
-#: panel's twin came back ok and wrong 3 times with 2 log LR 12.0 to 15.1 against the right
-#: pose, where the right pose refined from the truth beats it by 21.7. Fitted: about a third
-#: above the largest of those wrong oks.
+#: view leaves loose. On 384 registrations of 48 cut-short depth-camera scans (8 seeds; a
+#: one-off probe, not in the tree) the panel's twin came back ok and wrong 3 times, with
+#: 2 log LR 12.0 to 15.1 against the right pose, where the right pose refined from the truth
+#: beats it by 21.7. Fitted: about a third above the largest of those wrong oks.
 MIN_TWIN_LOG_LR, TWIN_TURN_DEG = 20.0, 45.0
 #: Residuals are taken as running together within cells of this share of the model's size
 #: (the size of the smallest feature that tells a near-symmetric part from its twin).
@@ -366,13 +366,10 @@ def slides(model: Model, T: np.ndarray, H: np.ndarray, distance_mm: float) -> li
 
 
 def _turn_deg(a: np.ndarray, b: np.ndarray, sym: Symmetries | None = None) -> float:
-    """The angle of the rotation between two poses, the least over b's equivalents under the
-    model's symmetries."""
-    turns = [
-        (np.trace(a[:3, :3].T @ B[:3, :3]) - 1.0) / 2.0
-        for B in ([b] if sym is None else sym.equivalents(b))
-    ]
-    return float(np.degrees(np.arccos(np.clip(max(turns), -1.0, 1.0))))
+    """The angle (deg) of the rotation between two poses, the least over b's equivalents
+    under the model's symmetries."""
+    options = [b] if sym is None else sym.equivalents(b)
+    return float(np.degrees(min(rotation_angle(a[:3, :3], B[:3, :3]) for B in options)))
 
 
 def decide(
