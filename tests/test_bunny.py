@@ -6,8 +6,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from iiir.datasets import BUNNY_DIR, load_bunny
-from iiir.frames import make_transform
+from iiir.frames import apply_transform, make_transform
 from iiir.registration import Model, pose_errors, register
+from iiir.registration.scanstats import ESTIMATED
 
 
 @pytest.mark.parametrize("scan", ["bun000", "bun045"])
@@ -62,12 +63,15 @@ OTHER_SIDES = {
 }
 
 
+@pytest.mark.parametrize("frame", ["camera", "centred"])
 @pytest.mark.parametrize("side", list(OTHER_SIDES))
-def test_the_bunny_seen_from_its_other_sides_registers(side):
+def test_the_bunny_seen_from_its_other_sides_registers(side, frame):
     """Views the bundled scans do not hold, with a surface that is not the model's: the coarser
     reconstruction (res3) rendered as a range image with 0.2 mm noise, registered to the res2
-    model with no viewpoint given. The pose comes back ok to well within the scan's noise
-    over its extent (one-off: 0.03 to 0.26 deg and 0.17 to 0.24 mm)."""
+    model with no viewpoint given, in the camera's frame or, as the Stanford scans are, in a
+    turned frame whose origin lies in the bunny (the viewpoint then comes from the surfaces).
+    The pose comes back ok to well within the scan's noise over its extent (one-off: 0.03 to
+    0.26 deg and 0.17 to 0.24 mm)."""
     b = load_bunny("bun000")
     model = Model.from_mesh("bunny", b.mesh_vertices, b.mesh_triangles)
     coarse = o3d.io.read_triangle_mesh(str(BUNNY_DIR / "bun_zipper_res3.ply"))
@@ -76,7 +80,13 @@ def test_the_bunny_seen_from_its_other_sides_registers(side):
     R = np.diag([1.0, -1.0, -1.0]) @ Rotation.from_euler(axis, angle, degrees=True).as_matrix()
     truth = make_transform(R, [0.0, 0.0, 700.0] - R @ V.mean(axis=0))
     scan = _render(V, F, truth, 0.2, seed=len(side))
+    if frame == "centred":
+        turn = Rotation.random(random_state=len(side)).as_matrix()
+        moved = make_transform(turn, -turn @ scan.mean(axis=0) + [3.0, -2.0, 4.0])
+        scan, truth = apply_transform(moved, scan), moved @ truth
     res = register(model, scan)
+    if frame == "centred":
+        assert res.viewpoint["source"].startswith(ESTIMATED), res.viewpoint["source"]
     assert res.status == "ok", res.reason
     e = pose_errors(res.model2scanner, truth, model)
     assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 1.0
