@@ -8,7 +8,13 @@ from scipy.spatial.transform import Rotation
 from iiir.datasets import BUNNY_DIR, load_bunny
 from iiir.frames import apply_transform, make_transform
 from iiir.registration import Model, pose_errors, register
-from iiir.registration.scanstats import ESTIMATED
+from iiir.registration.scanstats import (
+    ESTIMATED,
+    MIN_GRID_ORDER,
+    grid_elsewhere,
+    grid_order,
+    grid_viewpoint,
+)
 
 
 @pytest.mark.parametrize("scan", ["bun000", "bun045"])
@@ -63,6 +69,19 @@ OTHER_SIDES = {
 }
 
 
+def _side(side):
+    """The coarse reconstruction seen from one of ``OTHER_SIDES`` (:func:`_render`, 0.2 mm
+    noise) in the camera's frame, with the res2 model and the truth."""
+    b = load_bunny("bun000")
+    model = Model.from_mesh("bunny", b.mesh_vertices, b.mesh_triangles)
+    coarse = o3d.io.read_triangle_mesh(str(BUNNY_DIR / "bun_zipper_res3.ply"))
+    V, F = np.asarray(coarse.vertices) * 1000.0, np.asarray(coarse.triangles)
+    axis, angle = OTHER_SIDES[side]
+    R = np.diag([1.0, -1.0, -1.0]) @ Rotation.from_euler(axis, angle, degrees=True).as_matrix()
+    truth = make_transform(R, [0.0, 0.0, 700.0] - R @ V.mean(axis=0))
+    return model, _render(V, F, truth, 0.2, seed=len(side)), truth
+
+
 @pytest.mark.parametrize("frame", ["camera", "centred"])
 @pytest.mark.parametrize("side", list(OTHER_SIDES))
 def test_the_bunny_seen_from_its_other_sides_registers(side, frame):
@@ -72,14 +91,7 @@ def test_the_bunny_seen_from_its_other_sides_registers(side, frame):
     turned frame whose origin lies in the bunny (the viewpoint then comes from the surfaces).
     The pose comes back ok to well within the scan's noise over its extent (one-off: 0.03 to
     0.26 deg and 0.17 to 0.24 mm)."""
-    b = load_bunny("bun000")
-    model = Model.from_mesh("bunny", b.mesh_vertices, b.mesh_triangles)
-    coarse = o3d.io.read_triangle_mesh(str(BUNNY_DIR / "bun_zipper_res3.ply"))
-    V, F = np.asarray(coarse.vertices) * 1000.0, np.asarray(coarse.triangles)
-    axis, angle = OTHER_SIDES[side]
-    R = np.diag([1.0, -1.0, -1.0]) @ Rotation.from_euler(axis, angle, degrees=True).as_matrix()
-    truth = make_transform(R, [0.0, 0.0, 700.0] - R @ V.mean(axis=0))
-    scan = _render(V, F, truth, 0.2, seed=len(side))
+    model, scan, truth = _side(side)
     if frame == "centred":
         turn = Rotation.random(random_state=len(side)).as_matrix()
         moved = make_transform(turn, -turn @ scan.mean(axis=0) + [3.0, -2.0, 4.0])
@@ -88,5 +100,47 @@ def test_the_bunny_seen_from_its_other_sides_registers(side, frame):
     if frame == "centred":
         assert res.viewpoint["source"].startswith(ESTIMATED), res.viewpoint["source"]
     assert res.status == "ok", res.reason
+    e = pose_errors(res.model2scanner, truth, model)
+    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 1.0
+
+
+@pytest.mark.parametrize("side", list(OTHER_SIDES))
+def test_a_low_noise_range_images_centre_is_found_on_its_pixel_lattice(side):
+    """Moved into a random frame, a range image with 0.2 mm of noise on 0.5 mm pixels shows
+    its grid from far off its centre, so the grid order alone points its patches' rays
+    anywhere within about 15 deg; their points' scatter about the pixel lattice gives the
+    rays, and the centre is found along the camera's direction from the scan (one-off: 0.03
+    to 0.39 deg off, at 0.90 to 1.00 of its distance)."""
+    _, scan, _ = _side(side)
+    rng = np.random.default_rng(len(side))
+    world = make_transform(Rotation.random(random_state=rng).as_matrix(), rng.uniform(-500, 500, 3))
+    pts = apply_transform(world, scan)
+    x = grid_viewpoint(pts)
+    assert x is not None
+    camera, c = world[:3, 3], pts.mean(axis=0)
+    u, w = (x - c) / np.linalg.norm(x - c), (camera - c) / np.linalg.norm(camera - c)
+    assert np.degrees(np.arccos(min(u @ w, 1.0))) < 1.0
+    assert 0.8 < np.linalg.norm(x - c) / np.linalg.norm(camera - c) < 1.2
+
+
+@pytest.mark.parametrize(
+    "side, origin", [("top", (0.0, -200.0, 50.0)), ("chin", (150.0, 0.0, -100.0))]
+)
+def test_a_low_noise_scan_in_a_frame_whose_origin_looks_like_its_scanner_registers(side, origin):
+    """Exported into a frame whose origin lies 180 to 210 mm beside the camera (given in the
+    camera's frame), facing the scan as a scanner would: the origin passes for the
+    viewpoint, and the scan's grid order from it is as high as a depth camera's from its
+    own centre. From there the posed model hides part of the scan (the old code reported
+    these right poses failed). The pixel lattice's rays miss the origin, so it is given
+    up for the surfaces' estimate, and the right pose is ok."""
+    model, scan, truth = _side(side)
+    turn = Rotation.from_euler("xyz", [10.0, -20.0, 30.0], degrees=True).as_matrix()
+    moved = make_transform(turn, -turn @ np.asarray(origin))
+    scan, truth = apply_transform(moved, scan), moved @ truth
+    assert grid_order(scan, np.zeros(3)) >= MIN_GRID_ORDER
+    assert grid_elsewhere(scan, np.zeros(3))
+    res = register(model, scan)
+    assert res.status == "ok", res.reason
+    assert res.viewpoint["source"].startswith(ESTIMATED), res.viewpoint["source"]
     e = pose_errors(res.model2scanner, truth, model)
     assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 1.0

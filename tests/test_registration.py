@@ -1,6 +1,8 @@
 """Registration against known truth: the twin, a second scanner model, another cell, symmetric
 and wrong models. Right poses come back ok; a wrong pose never does."""
 
+from dataclasses import replace
+
 import numpy as np
 import open3d as o3d
 import pytest
@@ -8,8 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from iiir import evaluation
 from iiir.cell import Belt, Cell
-from iiir.depthcam import depth_scan_part
-from iiir.frames import apply_transform, make_transform
+from iiir.depthcam import DepthCameraModel, depth_scan_part
+from iiir.frames import apply_transform, make_transform, perpendicular
 from iiir.parts import list_parts, load_part
 from iiir.registration import (
     Model,
@@ -23,7 +25,14 @@ from iiir.registration import (
     register,
     scan_stats,
 )
-from iiir.registration.scanstats import FROM_GRID, MIN_GRID_ORDER, grid_order, grid_viewpoint
+from iiir.registration.scanstats import (
+    FROM_GRID,
+    MIN_GRID_ORDER,
+    _lattice_ray,
+    grid_elsewhere,
+    grid_order,
+    grid_viewpoint,
+)
 from iiir.registration.verify import MIN_EVIDENCE, MIN_LOG_LR, MIN_TWIN_LOG_LR, Scorer
 from iiir.registration.visibility import seen_through
 from iiir.scanner import scan_part
@@ -306,6 +315,63 @@ def test_a_depth_cameras_centre_is_found_from_its_pixel_grid_in_any_frame():
     assert found >= 9  # of 12
 
 
+def _pixel_patch(tilt_deg, noise_mm, lateral_px, seed, focal_px=600.0, depth_mm=500.0):
+    """A 17 x 17 pixel patch of a plane seen by a pinhole camera at the origin, around pixel
+    (50, 30) (5.5 deg off the optical axis), its normal tilted from the patch's ray; noise
+    along each pixel's ray and across the pixel grid. Returns (points, the patch's ray
+    toward the camera)."""
+    rng = np.random.default_rng(seed)
+    u, v = np.meshgrid(np.arange(42, 59), np.arange(22, 39))
+    u = u.ravel() + rng.normal(0, lateral_px, u.size)
+    v = v.ravel() + rng.normal(0, lateral_px, v.size)
+    rays = np.stack([u / focal_px, v / focal_px, np.ones_like(u)], axis=1)
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    c = np.array([50 / focal_px, 30 / focal_px, 1.0])
+    c /= np.linalg.norm(c)
+    normal = Rotation.from_rotvec(np.radians(tilt_deg) * perpendicular(c)).apply(-c)
+    t = depth_mm * (c @ normal) / (rays @ normal)
+    return rays * (t + rng.normal(0, noise_mm, t.size))[:, None], -c
+
+
+@pytest.mark.parametrize("tilt", [0.0, 30.0, 60.0])
+@pytest.mark.parametrize("noise_mm, off_deg", [(0.1, 10.0), (1.0, 3.0)])
+def test_a_patchs_ray_is_the_direction_its_points_scatter_along_about_their_pixel_grid(
+    tilt, noise_mm, off_deg
+):
+    """Points on exact pixel rays (a depth camera's deprojection) at a noisy depth: about a
+    smooth surface over their pixels they scatter along the ray only. Sought from as far off
+    as the grid order leaves it (10 deg at a tenth of the 0.8 mm pixel in noise, 3 deg at
+    more than a pixel: the twin's grid-order rays are 1.6 deg off at the median, 3.1 at the
+    90th percentile), the ray comes back within four of its own standard errors, plus 0.1
+    deg for the rays' spread over the patch (0.8 deg across it; one-off over 20 seeds: within
+    2.9 standard errors, which were 0.04 to 0.06 deg). Scattered points show no lattice."""
+    for seed in range(5):
+        pts, ray = _pixel_patch(tilt, noise_mm, 0.0, seed)
+        start = Rotation.from_rotvec(np.radians(off_deg) * perpendicular(ray)).apply(ray)
+        found = _lattice_ray(pts, start)
+        assert found is not None
+        d, sd = found
+        err = np.degrees(np.arccos(min(abs(d @ ray), 1.0)))
+        assert err < 4.0 * sd + 0.1, (err, sd)
+        assert sd < 0.2
+    rng = np.random.default_rng(0)
+    scattered = np.column_stack([rng.uniform(0, 14, (289, 2)), rng.normal(500, 0.1, 289)])
+    assert _lattice_ray(scattered, np.array([0.0, 0.0, -1.0])) is None
+
+
+@pytest.mark.parametrize("lateral_px", [0.05, DepthCameraModel().lateral_noise_px])
+def test_a_depth_cameras_own_centre_is_never_put_elsewhere_by_its_grid(lateral_px):
+    """In its own frame, a depth camera's scan has its centre at the origin: the grid's rays
+    never miss it (a false 'elsewhere' would give the origin up for a failed pose), whether
+    the pixels carry the twin's lateral noise (no lattice ray is then precise enough to say
+    anything) or a twentieth of a pixel (the lattice's rays pass within their error)."""
+    camera = replace(DepthCameraModel(), lateral_noise_px=lateral_px)
+    for name in list_parts():
+        for seed in (5, 6):
+            scan = depth_scan_part(load_part(name), seed=seed, camera=camera).points_in_scanner
+            assert not grid_elsewhere(scan, np.zeros(3)), (name, seed)
+
+
 @pytest.mark.parametrize("name, seed", [("bracket", 9), ("panel", 20)])
 def test_an_exported_scan_whose_surfaces_mislead_finds_its_camera_from_the_grid(models, name, seed):
     """Exported into a world frame, these two scans gave viewpoints 80 deg off: the bracket's
@@ -336,7 +402,7 @@ def test_an_exported_scan_whose_origin_looks_like_a_camera_registers(models):
     plate = _model(models, "plate")
     ls = next(iter(evaluation.depth_scans(["plate"], [15])))
     res = register(plate, ls.points)
-    assert res.status == "ok" and "no pixel grid" in res.viewpoint["source"], res.reason
+    assert res.status == "ok" and "does not confirm it" in res.viewpoint["source"], res.reason
     e = pose_errors(res.model2scanner, ls.truth, plate, ls.target)
     assert e["rotation_deg"] < 1.0 and e["target_mm"] < 1.0, e
     wrong = next(iter(evaluation.wrong_model_scans([("housing", "bracket")], [2])))

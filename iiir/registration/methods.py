@@ -46,6 +46,7 @@ from .scanstats import (
     ORIGIN,
     ScanStats,
     estimate_viewpoint,
+    grid_elsewhere,
     grid_order,
     grid_viewpoint,
     scan_spacing,
@@ -523,8 +524,8 @@ def register(
         its cameras (a surface counts as visible when all of them see it); estimated from
         the scan when None (:func:`iiir.registration.scanstats.estimate_viewpoint`): the
         scan frame's origin when it can have seen the scan, given up for the surfaces'
-        estimate when it would see through the best pose and the scan shows no pixel grid
-        from it; where a result from such a viewpoint is not ok, the scanner's centre is
+        estimate when it would see through the best pose and the scan's pixel grid does not
+        confirm it; where a result from such a viewpoint is not ok, the scanner's centre is
         sought on the scan's pixel grid (:func:`~iiir.registration.scanstats.grid_viewpoint`)
         and, when found, the scan registered again from there
     noise_mm : the scanner's per-point noise std where the part lies, when known (a cell's
@@ -543,14 +544,21 @@ def register(
         views, view_info = _viewpoints(viewpoint, clean)
         pr = Problem(model, clean, views, voxel, seed, stats, belt2scanner, noise_mm)
         result, view_info = _solve(pr, method, sym, view_info)
-        if _origin_sees_through(result, view_info, clean):
+        checked: dict[str, bool] = {}  # per viewpoint source: the grid's check is slow
+
+        def unconfirmed(info: dict) -> bool:
+            if info["source"] not in checked:
+                checked[info["source"]] = _unconfirmed(info, clean)
+            return checked[info["source"]]
+
+        if _origin_sees_through(result, view_info, unconfirmed):
             # the origin was only assumed to be the scanner, and nothing in the scan confirms
             # it: the scan was exported into another frame. Its surfaces give the viewpoint.
             views, other = _viewpoints(None, clean, origin=False)
             again, other = _solve(replace(pr, viewpoint=views), method, sym, other)
             if again["status"] != "failed":
                 result, view_info = again, {**other, "source": other["source"] + _NOT_ORIGIN}
-        if result["status"] != "ok" and _unconfirmed(view_info, clean):
+        if result["status"] != "ok" and unconfirmed(view_info):
             # the viewpoint was assumed or guessed; a scan exported into another frame still
             # lies on its scanner's pixel grid, seen from the scanner's centre
             found = grid_viewpoint(clean)
@@ -571,29 +579,33 @@ def register(
 
 #: Said of a viewpoint taken from the surfaces after the scan frame's origin was given up.
 _NOT_ORIGIN = (
-    f" ({ORIGIN} would see through the posed model, and the scan shows no pixel grid from it)"
+    f" ({ORIGIN} would see through the posed model, and the scan's pixel grid does not confirm it)"
 )
 
 
-def _origin_sees_through(result: dict, view_info: dict, scan: np.ndarray) -> bool:
+def _origin_sees_through(result: dict, view_info: dict, unconfirmed) -> bool:
     """Whether a result failed with its pose seen through from the scan frame's origin, which
-    was taken for the viewpoint without confirmation: the scan shows no pixel grid from the
-    origin (:func:`~iiir.registration.scanstats.grid_order`), as a depth camera's scan in its
-    own frame does. A confirmed origin stands: then the pose or the model is wrong."""
+    was taken for the viewpoint without confirmation (``unconfirmed``, :func:`_unconfirmed`
+    for the scan). A confirmed origin stands: then the pose or the model is wrong."""
     return (
         view_info["source"] == ORIGIN
         and result["status"] == "failed"
         and result["candidates"][0].seen_through > MAX_SEEN_THROUGH
-        and _unconfirmed(view_info, scan)
+        and unconfirmed(view_info)
     )
 
 
 def _unconfirmed(view_info: dict, scan: np.ndarray) -> bool:
     """Whether the viewpoint was estimated from the scan's surfaces, or is the scan frame's
-    origin without the scan's pixel grid to confirm it."""
+    origin without the scan's pixel grid to confirm it: the scan shows no grid from there
+    (:func:`~iiir.registration.scanstats.grid_order`), as a depth camera's scan in its own
+    frame does, or the grid's rays miss it
+    (:func:`~iiir.registration.scanstats.grid_elsewhere`; a low-noise scan shows a grid
+    from many points near its scanner)."""
     source = view_info["source"]
     if source == ORIGIN:
-        return grid_order(scan, np.zeros(3)) < MIN_GRID_ORDER
+        origin = np.zeros(3)
+        return grid_order(scan, origin) < MIN_GRID_ORDER or grid_elsewhere(scan, origin)
     return source.startswith(ESTIMATED)
 
 

@@ -307,20 +307,105 @@ def _patch_ray(patch: np.ndarray, start: np.ndarray | None = None) -> tuple[np.n
     return best, order
 
 
-def grid_viewpoint(points: np.ndarray) -> np.ndarray | None:
-    """The scanner's centre from the scan's pixel grid, or None where the scan shows none.
+#: A patch's ray is taken from its points' scatter about their pixel lattice
+#: (:func:`_lattice_ray`) when that gives it to within this standard error (deg), else from
+#: where its grid order peaks (:func:`_patch_ray`).
+LATTICE_SD_DEG = 0.5
+#: The share of a patch's points within a quarter pixel of their lattice for it to stand,
+#: seen along the ray sought from, along the ray that gives, and finally along the ray
+#: that gives in turn: a quarter of scattered points are, and (Gaussian) 0.82 of a grid's
+#: with a sixth of a pixel of lateral noise.
+LATTICE_SHARES = (0.4, 0.4, 0.7)
 
-    A depth camera's or a range scanner's points lie on its pixel rays, whatever frame the
-    scan was exported into. Along its own ray a small patch of the scan shows the pixel
-    grid (:func:`grid_order`); from other directions it does not. The rays of
-    ``GRID_PATCHES`` patches spread over the scan are found (:func:`_patch_ray`), and the
-    centre is the point nearest all of them (least squares; a ray that misses it by more
-    than ``RAY_MISS_DEG`` is left out). It stands only when the whole scan, seen from it,
-    lies on a pixel grid (``MIN_GRID_ORDER``)."""
+
+def _lattice_indices(patch: np.ndarray, near: np.ndarray, share: float) -> np.ndarray | None:
+    """Each point's pixel (i, j) on the patch's lattice, seen along ``near``: the lattice's two
+    steps are the mean offsets to the nearest neighbours along the axes of their four-fold
+    order; None where the points do not lie on a lattice."""
+    a = perpendicular(near)
+    uv = np.stack([patch @ a, patch @ np.cross(near, a)], axis=1)
+    nn = cKDTree(uv).query(uv, k=5)[1][:, 1:]
+    flat = uv[nn] - uv[:, None]
+    theta = np.arctan2(flat[..., 1], flat[..., 0])
+    rel = theta - np.angle(np.mean(np.exp(4j * theta[:, 0]))) / 4  # from the lattice's axes
+    length = np.hypot(flat[..., 0], flat[..., 1])
+    steps = []
+    for along in (np.cos(rel), np.sin(rel)):
+        sel = np.abs(along) > np.cos(np.radians(20.0))  # a step along this axis
+        if sel.sum() < 20:
+            return None
+        sel &= np.abs(length - np.median(length[sel])) < 0.3 * np.median(length[sel])
+        if sel.sum() < 20:
+            return None
+        steps.append(np.mean(flat[sel] * np.sign(along[sel])[:, None], axis=0))
+    M = np.column_stack(steps)
+    if abs(np.linalg.det(M)) < 1e-12 * np.sum(M**2):
+        return None
+    middle = int(np.argmin(np.linalg.norm(uv - np.median(uv, axis=0), axis=1)))
+    f = np.linalg.solve(M, (uv - uv[middle]).T).T
+    ij = np.rint(f)
+    if np.mean(np.all(np.abs(f - ij) < 0.25, axis=1)) < share:  # a quarter when scattered
+        return None  # not a lattice: scattered points, or two surfaces
+    return ij
+
+
+def _lattice_ray(patch: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """(a patch's ray from the scatter of its points about their pixel lattice, its standard
+    error in deg); None where no lattice shows.
+
+    A scanner's points lie on its pixel rays, each at a noisy depth: about a smooth surface
+    over the pixel indices (a quadric in i and j, fitted to each coordinate; the pixels from
+    :func:`_lattice_indices`) the points scatter along the ray, and across it only by the
+    pixels' lateral noise. The ray is the direction of the greatest scatter, known to the
+    ratio of the two over the number of points: this reads the noise that
+    :func:`_patch_ray` sees drop out, but from every point at once and whatever the
+    lattice's shape (no square pixels or optical axis assumed)."""
+    ray = np.asarray(near, dtype=float)
+    for share in LATTICE_SHARES:  # the pixels again, seen along the ray found
+        ij = _lattice_indices(patch, ray, share)
+        if ij is None:
+            return None
+        i, j = ij.T
+        D = np.column_stack([np.ones_like(i), i, j, i * i, i * j, j * j])
+        keep = np.ones(len(patch), bool)
+        for _ in range(2):  # once more without the points given a neighbour's pixel
+            coef = np.linalg.lstsq(D[keep], patch[keep], rcond=None)[0]
+            res = patch - D @ coef
+            # across the ray, a point given the wrong pixel is a step off; the others lie
+            # within their lateral noise
+            across = res - np.outer(res @ ray, ray)
+            steps = [c - (c @ ray) * ray for c in coef[1:3]]
+            keep = np.linalg.norm(across, axis=1) < 0.4 * min(np.linalg.norm(steps, axis=1))
+            if keep.sum() < 30:
+                return None
+        w, V = np.linalg.eigh(res[keep].T @ res[keep])
+        ray = V[:, 2] * np.sign(V[:, 2] @ ray)
+    n = keep.sum() - D.shape[1]
+    if w[2] <= 0 or n <= 0:
+        return None
+    # the principal direction's error: sqrt(l_k l_1 / (n (l_1 - l_k)^2)) across, k = 2, 3
+    var = sum(w[k] * w[2] / (n * max(w[2] - w[k], 1e-300) ** 2) for k in (0, 1))
+    return ray, float(np.degrees(np.sqrt(var)))
+
+
+def _patch_lattice(patch: np.ndarray, ray: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """The patch's lattice ray (:func:`_lattice_ray`) of the least error, sought from its
+    grid-order ray and from its normal: a low-noise scan shows its grid order from far off
+    its ray, so that ray can be far off, while seen along its normal a surface's pixels lie
+    on a lattice foreshortened by no more than the surface's slope to its scanner."""
+    rel = patch - patch.mean(axis=0)
+    normal = np.linalg.eigh(rel.T @ rel)[1][:, 0]
+    found = [_lattice_ray(patch, d) for d in (ray, normal * np.sign(normal @ ray))]
+    return min((f for f in found if f is not None), key=lambda f: f[1], default=None)
+
+
+def _grid_patches(points: np.ndarray) -> list[np.ndarray]:
+    """``GRID_PATCHES`` patches of ``GRID_PATCH_POINTS`` neighbouring points spread over the
+    scan, the first at its middle (none when the scan is too small)."""
     pts = np.asarray(points, dtype=float)
     k = min(GRID_PATCH_POINTS, len(pts))
     if k < 30:
-        return None
+        return []
     middle = np.median(pts, axis=0)
     sub = pts[_subsample(pts, 2000, 2)]
     centres = [sub[int(np.argmin(np.linalg.norm(sub - middle, axis=1)))]]
@@ -329,15 +414,51 @@ def grid_viewpoint(points: np.ndarray) -> np.ndarray | None:
         i = int(np.argmax(far))
         centres.append(0.5 * (sub[i] + centres[0]))
         far = np.minimum(far, np.linalg.norm(sub - sub[i], axis=1))
-    rays: list[tuple[np.ndarray, np.ndarray]] = []
-    for c in centres:
-        patch = pts[np.argpartition(np.linalg.norm(pts - c, axis=1), k - 1)[:k]]
+    return [pts[np.argpartition(np.linalg.norm(pts - c, axis=1), k - 1)[:k]] for c in centres]
+
+
+def _grid_rays(points: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, bool]] | None:
+    """The rays of the scan's patches (:func:`_grid_patches`), as (patch centre, unit
+    direction, whether it came from the patch's lattice): from the lattice
+    (:func:`_patch_lattice`) where that gives it to within ``LATTICE_SD_DEG``, else where
+    the patch's grid order peaks (:func:`_patch_ray`); when most patches give their
+    lattice's ray, the others are left out (a low-noise scan's grid order is high from far
+    off its rays). None where the scan's middle shows no pixel grid."""
+    rays: list[tuple[np.ndarray, np.ndarray, bool]] = []
+    for patch in _grid_patches(points):
         # the rays of a scan's patches lie within its field of view of each other
         d, order = _patch_ray(patch, rays[0][1] if rays else None)
         if order >= PATCH_GRID_ORDER:
-            rays.append((patch.mean(axis=0), d))
+            found = _patch_lattice(patch, d)
+            precise = found is not None and found[1] <= LATTICE_SD_DEG
+            rays.append((patch.mean(axis=0), found[0] if precise else d, precise))
         elif not rays:
             return None  # no grid at the scan's middle
+    if 2 * sum(r[2] for r in rays) > len(rays):
+        rays = [r for r in rays if r[2]]
+    return rays or None
+
+
+def _misses(x: np.ndarray, rays: list[tuple[np.ndarray, np.ndarray]]) -> list[float]:
+    """The sine of the angle by which each ray misses the point x."""
+    return [float(np.linalg.norm(np.cross(x - m, d)) / np.linalg.norm(x - m)) for m, d in rays]
+
+
+def grid_viewpoint(points: np.ndarray) -> np.ndarray | None:
+    """The scanner's centre from the scan's pixel grid, or None where the scan shows none.
+
+    A depth camera's or a range scanner's points lie on its pixel rays, whatever frame the
+    scan was exported into. Along its own ray a small patch of the scan shows the pixel
+    grid (:func:`grid_order`) as a square lattice; from other directions it does not. The
+    rays of ``GRID_PATCHES`` patches spread over the scan are found (:func:`_grid_rays`),
+    and the centre is the point nearest all of them (least squares; a ray that misses it by
+    more than ``RAY_MISS_DEG`` is left out). It stands only when the whole scan, seen from
+    it, lies on a pixel grid (``MIN_GRID_ORDER``)."""
+    pts = np.asarray(points, dtype=float)
+    found = _grid_rays(pts)
+    if found is None:
+        return None
+    rays = [(m, d) for m, d, _ in found]
     while len(rays) >= 3:
         # the point nearest all rays: sum (I - d d^T)(x - m) = 0
         P = [np.eye(3) - np.outer(d, d) for _, d in rays]
@@ -346,12 +467,27 @@ def grid_viewpoint(points: np.ndarray) -> np.ndarray | None:
             return None  # the rays are as good as parallel (a scanner sampling along
             # parallel rays): where they meet is not determined
         x = np.linalg.solve(A, sum(Pk @ m for Pk, (m, _) in zip(P, rays, strict=True)))
-        miss = [np.linalg.norm(np.cross(x - m, d)) / np.linalg.norm(x - m) for m, d in rays]
+        miss = _misses(x, rays)
         worst = int(np.argmax(miss))
         if miss[worst] <= np.sin(np.radians(RAY_MISS_DEG)):
             return x if grid_order(pts, x) >= MIN_GRID_ORDER else None
         rays.pop(worst)
     return None
+
+
+def grid_elsewhere(points: np.ndarray, viewpoint: np.ndarray) -> bool:
+    """Whether the scan's pixel lattice puts its scanner clearly elsewhere than the
+    viewpoint: at least three of its patches' rays (:func:`_grid_rays`) were found from
+    their lattice to within ``LATTICE_SD_DEG``, and most of those miss the viewpoint by
+    more than ``RAY_MISS_DEG``.
+
+    A low-noise scan lies on a pixel grid seen from many points near its scanner
+    (:func:`grid_order` is high from them); its lattice still tells its rays apart. A
+    noisy scan's lattice does not, and nothing is said."""
+    rays = [(m, d) for m, d, precise in _grid_rays(points) or () if precise]
+    if len(rays) < 3:
+        return False
+    return float(np.median(_misses(viewpoint, rays))) > np.sin(np.radians(RAY_MISS_DEG))
 
 
 ORIGIN = "the scan frame's origin"
