@@ -417,13 +417,16 @@ def _grid_patches(points: np.ndarray) -> list[np.ndarray]:
     return [pts[np.argpartition(np.linalg.norm(pts - c, axis=1), k - 1)[:k]] for c in centres]
 
 
-def _grid_rays(points: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, bool]] | None:
+def _grid_rays(
+    points: np.ndarray, lattice_only: bool = False
+) -> list[tuple[np.ndarray, np.ndarray, bool]] | None:
     """The rays of the scan's patches (:func:`_grid_patches`), as (patch centre, unit
     direction, whether it came from the patch's lattice): from the lattice
     (:func:`_patch_lattice`) where that gives it to within ``LATTICE_SD_DEG``, else where
     the patch's grid order peaks (:func:`_patch_ray`); when most patches give their
     lattice's ray, the others are left out (a low-noise scan's grid order is high from far
-    off its rays). None where the scan's middle shows no pixel grid."""
+    off its rays). None where the scan's middle shows no pixel grid, or, with
+    ``lattice_only``, gives no lattice ray (a noisy scan's: the rest is not sought)."""
     rays: list[tuple[np.ndarray, np.ndarray, bool]] = []
     for patch in _grid_patches(points):
         # the rays of a scan's patches lie within its field of view of each other
@@ -431,6 +434,8 @@ def _grid_rays(points: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, bool]] 
         if order >= PATCH_GRID_ORDER:
             found = _patch_lattice(patch, d)
             precise = found is not None and found[1] <= LATTICE_SD_DEG
+            if lattice_only and not (precise or rays):
+                return None
             rays.append((patch.mean(axis=0), found[0] if precise else d, precise))
         elif not rays:
             return None  # no grid at the scan's middle
@@ -484,7 +489,7 @@ def grid_elsewhere(points: np.ndarray, viewpoint: np.ndarray) -> bool:
     A low-noise scan lies on a pixel grid seen from many points near its scanner
     (:func:`grid_order` is high from them); its lattice still tells its rays apart. A
     noisy scan's lattice does not, and nothing is said."""
-    rays = [(m, d) for m, d, precise in _grid_rays(points) or () if precise]
+    rays = [(m, d) for m, d, precise in _grid_rays(points, True) or () if precise]
     if len(rays) < 3:
         return False
     return float(np.median(_misses(viewpoint, rays))) > np.sin(np.radians(RAY_MISS_DEG))
