@@ -314,7 +314,7 @@ LATTICE_SD_DEG = 0.5
 #: The share of a patch's points within a quarter pixel of their lattice for it to stand,
 #: seen along the ray sought from, along the ray that gives, and finally along the ray
 #: that gives in turn: a quarter of scattered points are, and (Gaussian) 0.82 of a grid's
-#: with a sixth of a pixel of lateral noise.
+#: with the depth-camera twin's 0.15 pixel of lateral noise.
 LATTICE_SHARES = (0.4, 0.4, 0.7)
 
 
@@ -454,11 +454,11 @@ def grid_viewpoint(points: np.ndarray) -> np.ndarray | None:
 
     A depth camera's or a range scanner's points lie on its pixel rays, whatever frame the
     scan was exported into. Along its own ray a small patch of the scan shows the pixel
-    grid (:func:`grid_order`) as a square lattice; from other directions it does not. The
-    rays of ``GRID_PATCHES`` patches spread over the scan are found (:func:`_grid_rays`),
-    and the centre is the point nearest all of them (least squares; a ray that misses it by
-    more than ``RAY_MISS_DEG`` is left out). It stands only when the whole scan, seen from
-    it, lies on a pixel grid (``MIN_GRID_ORDER``)."""
+    grid (:func:`grid_order`), and about that grid its points scatter along the ray only
+    (:func:`_lattice_ray`). The rays of ``GRID_PATCHES`` patches spread over the scan are
+    found (:func:`_grid_rays`), and the centre is the point nearest all of them (least
+    squares; a ray that misses it by more than ``RAY_MISS_DEG`` is left out). It stands
+    only when the whole scan, seen from it, lies on a pixel grid (``MIN_GRID_ORDER``)."""
     pts = np.asarray(points, dtype=float)
     found = _grid_rays(pts)
     if found is None:
