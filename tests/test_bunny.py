@@ -6,14 +6,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from iiir.datasets import BUNNY_DIR, load_bunny
-from iiir.frames import apply_transform, make_transform
+from iiir.frames import apply_transform, make_transform, perpendicular
 from iiir.registration import Model, pose_errors, register
 from iiir.registration.scanstats import (
     ESTIMATED,
     MIN_GRID_ORDER,
     grid_elsewhere,
     grid_order,
-    grid_viewpoint,
 )
 
 
@@ -105,22 +104,21 @@ def test_the_bunny_seen_from_its_other_sides_registers(side, frame):
 
 
 @pytest.mark.parametrize("side", list(OTHER_SIDES))
-def test_a_low_noise_range_images_centre_is_found_on_its_pixel_lattice(side):
+def test_a_low_noise_range_images_lattice_rays_pass_through_its_camera(side):
     """Moved into a random frame, a range image with 0.2 mm of noise on 0.5 mm pixels shows
     its grid from far off its centre, so the grid order alone points its patches' rays
-    anywhere within about 15 deg; their points' scatter about the pixel lattice gives the
-    rays, and the centre is found along the camera's direction from the scan (one-off: 0.03
-    to 0.39 deg off, at 0.90 to 1.00 of its distance)."""
+    anywhere within about 15 deg. The scatter of their points about the pixel lattice gives
+    at least three rays to within 0.5 deg (one-off: four to six, their median missing the
+    camera by at most 0.45 deg): they pass through the camera, and put a point turned 10 deg
+    from it about the scan elsewhere."""
     _, scan, _ = _side(side)
     rng = np.random.default_rng(len(side))
     world = make_transform(Rotation.random(random_state=rng).as_matrix(), rng.uniform(-500, 500, 3))
     pts = apply_transform(world, scan)
-    x = grid_viewpoint(pts)
-    assert x is not None
     camera, c = world[:3, 3], pts.mean(axis=0)
-    u, w = (x - c) / np.linalg.norm(x - c), (camera - c) / np.linalg.norm(camera - c)
-    assert np.degrees(np.arccos(min(u @ w, 1.0))) < 1.0
-    assert 0.8 < np.linalg.norm(x - c) / np.linalg.norm(camera - c) < 1.2
+    turned = Rotation.from_rotvec(np.radians(10.0) * perpendicular(camera - c)).apply(camera - c)
+    assert not grid_elsewhere(pts, camera)
+    assert grid_elsewhere(pts, c + turned)
 
 
 @pytest.mark.parametrize(

@@ -544,23 +544,19 @@ def register(
         views, view_info = _viewpoints(viewpoint, clean)
         pr = Problem(model, clean, views, voxel, seed, stats, belt2scanner, noise_mm)
         result, view_info = _solve(pr, method, sym, view_info)
-        checked: dict[str, bool] = {}  # per viewpoint source: the grid's check is slow
-
-        def unconfirmed(info: dict) -> bool:
-            if info["source"] not in checked:
-                checked[info["source"]] = _unconfirmed(info, clean)
-            return checked[info["source"]]
-
-        if _origin_sees_through(result, view_info, unconfirmed):
+        if _origin_sees_through(result, view_info, clean):
             # the origin was only assumed to be the scanner, and nothing in the scan confirms
             # it: the scan was exported into another frame. Its surfaces give the viewpoint.
             views, other = _viewpoints(None, clean, origin=False)
             again, other = _solve(replace(pr, viewpoint=views), method, sym, other)
             if again["status"] != "failed":
                 result, view_info = again, {**other, "source": other["source"] + _NOT_ORIGIN}
-        if result["status"] != "ok" and unconfirmed(view_info):
+        if result["status"] != "ok" and _unconfirmed(view_info, clean):
             # the viewpoint was assumed or guessed; a scan exported into another frame still
-            # lies on its scanner's pixel grid, seen from the scanner's centre
+            # lies on its scanner's pixel grid, seen from the scanner's centre. Not where only
+            # the lattice's rays miss the origin (a low-noise scan): a wrong model registered
+            # again from a grid centre 0.1 deg off the camera's came back ok (the panel's
+            # depth scan as the plate), where the camera's own centre gives it ambiguous
             found = grid_viewpoint(clean)
             if found is not None:
                 info = {"points": found[None], "source": FROM_GRID}
@@ -583,29 +579,31 @@ _NOT_ORIGIN = (
 )
 
 
-def _origin_sees_through(result: dict, view_info: dict, unconfirmed) -> bool:
+def _origin_sees_through(result: dict, view_info: dict, scan: np.ndarray) -> bool:
     """Whether a result failed with its pose seen through from the scan frame's origin, which
-    was taken for the viewpoint without confirmation (``unconfirmed``, :func:`_unconfirmed`
-    for the scan). A confirmed origin stands: then the pose or the model is wrong."""
+    was taken for the viewpoint without confirmation (:func:`_unconfirmed`, the lattice's
+    rays included). A confirmed origin stands: then the pose or the model is wrong."""
     return (
         view_info["source"] == ORIGIN
         and result["status"] == "failed"
         and result["candidates"][0].seen_through > MAX_SEEN_THROUGH
-        and unconfirmed(view_info)
+        and _unconfirmed(view_info, scan, lattice=True)
     )
 
 
-def _unconfirmed(view_info: dict, scan: np.ndarray) -> bool:
+def _unconfirmed(view_info: dict, scan: np.ndarray, lattice: bool = False) -> bool:
     """Whether the viewpoint was estimated from the scan's surfaces, or is the scan frame's
     origin without the scan's pixel grid to confirm it: the scan shows no grid from there
     (:func:`~iiir.registration.scanstats.grid_order`), as a depth camera's scan in its own
-    frame does, or the grid's rays miss it
+    frame does, or, with ``lattice``, the rays of its pixel lattice miss it
     (:func:`~iiir.registration.scanstats.grid_elsewhere`; a low-noise scan shows a grid
     from many points near its scanner)."""
     source = view_info["source"]
     if source == ORIGIN:
         origin = np.zeros(3)
-        return grid_order(scan, origin) < MIN_GRID_ORDER or grid_elsewhere(scan, origin)
+        if grid_order(scan, origin) < MIN_GRID_ORDER:
+            return True
+        return lattice and grid_elsewhere(scan, origin)
     return source.startswith(ESTIMATED)
 
 

@@ -307,9 +307,8 @@ def _patch_ray(patch: np.ndarray, start: np.ndarray | None = None) -> tuple[np.n
     return best, order
 
 
-#: A patch's ray is taken from its points' scatter about their pixel lattice
-#: (:func:`_lattice_ray`) when that gives it to within this standard error (deg), else from
-#: where its grid order peaks (:func:`_patch_ray`).
+#: A patch's lattice ray (:func:`_lattice_ray`) counts (:func:`grid_elsewhere`) when it is
+#: known to within this standard error (deg).
 LATTICE_SD_DEG = 0.5
 #: The share of a patch's points within a quarter pixel of their lattice for it to stand,
 #: seen along the ray sought from, along the ray that gives, and finally along the ray
@@ -418,29 +417,26 @@ def _grid_patches(points: np.ndarray) -> list[np.ndarray]:
 
 
 def _grid_rays(
-    points: np.ndarray, lattice_only: bool = False
+    points: np.ndarray, lattice: bool = False
 ) -> list[tuple[np.ndarray, np.ndarray, bool]] | None:
     """The rays of the scan's patches (:func:`_grid_patches`), as (patch centre, unit
-    direction, whether it came from the patch's lattice): from the lattice
-    (:func:`_patch_lattice`) where that gives it to within ``LATTICE_SD_DEG``, else where
-    the patch's grid order peaks (:func:`_patch_ray`); when most patches give their
-    lattice's ray, the others are left out (a low-noise scan's grid order is high from far
-    off its rays). None where the scan's middle shows no pixel grid, or, with
-    ``lattice_only``, gives no lattice ray (a noisy scan's: the rest is not sought)."""
+    direction, whether it came from the patch's lattice): where the patch's grid order
+    peaks (:func:`_patch_ray`) or, with ``lattice``, from the patch's lattice
+    (:func:`_patch_lattice`) where that gives it to within ``LATTICE_SD_DEG``. None where
+    the scan's middle shows no pixel grid, or, with ``lattice``, gives no lattice ray (a
+    noisy scan's: the rest is not sought)."""
     rays: list[tuple[np.ndarray, np.ndarray, bool]] = []
     for patch in _grid_patches(points):
         # the rays of a scan's patches lie within its field of view of each other
         d, order = _patch_ray(patch, rays[0][1] if rays else None)
         if order >= PATCH_GRID_ORDER:
-            found = _patch_lattice(patch, d)
+            found = _patch_lattice(patch, d) if lattice else None
             precise = found is not None and found[1] <= LATTICE_SD_DEG
-            if lattice_only and not (precise or rays):
+            if lattice and not (precise or rays):
                 return None
             rays.append((patch.mean(axis=0), found[0] if precise else d, precise))
         elif not rays:
             return None  # no grid at the scan's middle
-    if 2 * sum(r[2] for r in rays) > len(rays):
-        rays = [r for r in rays if r[2]]
     return rays or None
 
 
@@ -454,11 +450,13 @@ def grid_viewpoint(points: np.ndarray) -> np.ndarray | None:
 
     A depth camera's or a range scanner's points lie on its pixel rays, whatever frame the
     scan was exported into. Along its own ray a small patch of the scan shows the pixel
-    grid (:func:`grid_order`), and about that grid its points scatter along the ray only
-    (:func:`_lattice_ray`). The rays of ``GRID_PATCHES`` patches spread over the scan are
-    found (:func:`_grid_rays`), and the centre is the point nearest all of them (least
-    squares; a ray that misses it by more than ``RAY_MISS_DEG`` is left out). It stands
-    only when the whole scan, seen from it, lies on a pixel grid (``MIN_GRID_ORDER``)."""
+    grid (:func:`grid_order`); from other directions it does not. The rays of
+    ``GRID_PATCHES`` patches spread over the scan are found (:func:`_grid_rays`, from the
+    grid order: a centre found from the lattice's more precise rays gave a wrong model's
+    pose ok where the camera's own centre gives it ambiguous), and the centre is the point
+    nearest all of them (least squares; a ray that misses it by more than ``RAY_MISS_DEG``
+    is left out). It stands only when the whole scan, seen from it, lies on a pixel grid
+    (``MIN_GRID_ORDER``)."""
     pts = np.asarray(points, dtype=float)
     found = _grid_rays(pts)
     if found is None:
