@@ -556,7 +556,8 @@ def register(
             # lies on its scanner's pixel grid, seen from the scanner's centre. Not where only
             # the lattice's rays miss the origin (a low-noise scan): a wrong model registered
             # again from a grid centre 0.1 deg off the camera's came back ok (the panel's
-            # depth scan as the plate), where the camera's own centre gives it ambiguous
+            # depth scan as the plate; one-off), where the camera's own centre gives it
+            # ambiguous
             found = grid_viewpoint(clean)
             if found is not None:
                 info = {"points": found[None], "source": FROM_GRID}
@@ -581,29 +582,26 @@ _NOT_ORIGIN = (
 
 def _origin_sees_through(result: dict, view_info: dict, scan: np.ndarray) -> bool:
     """Whether a result failed with its pose seen through from the scan frame's origin, which
-    was taken for the viewpoint without confirmation (:func:`_unconfirmed`, the lattice's
-    rays included). A confirmed origin stands: then the pose or the model is wrong."""
+    was taken for the viewpoint without confirmation: :func:`_unconfirmed`, or the rays of
+    the scan's pixel lattice miss it (:func:`~iiir.registration.scanstats.grid_elsewhere`;
+    a low-noise scan shows a grid from many points near its scanner). A confirmed origin
+    stands: then the pose or the model is wrong."""
     return (
         view_info["source"] == ORIGIN
         and result["status"] == "failed"
         and result["candidates"][0].seen_through > MAX_SEEN_THROUGH
-        and _unconfirmed(view_info, scan, lattice=True)
+        and (_unconfirmed(view_info, scan) or grid_elsewhere(scan, np.zeros(3)))
     )
 
 
-def _unconfirmed(view_info: dict, scan: np.ndarray, lattice: bool = False) -> bool:
+def _unconfirmed(view_info: dict, scan: np.ndarray) -> bool:
     """Whether the viewpoint was estimated from the scan's surfaces, or is the scan frame's
     origin without the scan's pixel grid to confirm it: the scan shows no grid from there
     (:func:`~iiir.registration.scanstats.grid_order`), as a depth camera's scan in its own
-    frame does, or, with ``lattice``, the rays of its pixel lattice miss it
-    (:func:`~iiir.registration.scanstats.grid_elsewhere`; a low-noise scan shows a grid
-    from many points near its scanner)."""
+    frame does."""
     source = view_info["source"]
     if source == ORIGIN:
-        origin = np.zeros(3)
-        if grid_order(scan, origin) < MIN_GRID_ORDER:
-            return True
-        return lattice and grid_elsewhere(scan, origin)
+        return grid_order(scan, np.zeros(3)) < MIN_GRID_ORDER
     return source.startswith(ESTIMATED)
 
 

@@ -453,10 +453,10 @@ def grid_viewpoint(points: np.ndarray) -> np.ndarray | None:
     grid (:func:`grid_order`); from other directions it does not. The rays of
     ``GRID_PATCHES`` patches spread over the scan are found (:func:`_grid_rays`, from the
     grid order: a centre found from the lattice's more precise rays gave a wrong model's
-    pose ok where the camera's own centre gives it ambiguous), and the centre is the point
-    nearest all of them (least squares; a ray that misses it by more than ``RAY_MISS_DEG``
-    is left out). It stands only when the whole scan, seen from it, lies on a pixel grid
-    (``MIN_GRID_ORDER``)."""
+    pose ok where the camera's own centre gives it ambiguous; one-off), and the centre is
+    the point nearest all of them (least squares; a ray that misses it by more than
+    ``RAY_MISS_DEG`` is left out). It stands only when the whole scan, seen from it, lies
+    on a pixel grid (``MIN_GRID_ORDER``)."""
     pts = np.asarray(points, dtype=float)
     found = _grid_rays(pts)
     if found is None:
