@@ -648,6 +648,51 @@ def test_viewpoint_of_a_camera_frame_scan_is_its_origin():
     assert how == "the scan frame's origin" and np.allclose(v, 0)
 
 
+def _noisy_depth_scan(name: str, seed: int, noise_mm: float):
+    """A depth-camera scan with this depth noise at 500 mm, its table removed at three noise
+    stds at 650 mm (as a user of a noisier camera would)."""
+    cam = replace(DepthCameraModel(), noise_mm=noise_mm, table_margin_mm=3 * noise_mm * 1.3**2)
+    return depth_scan_part(load_part(name), seed=seed, camera=cam)
+
+
+def test_a_noisy_camera_frame_scans_viewpoint_is_its_origin(models):
+    """At 2.5 mm depth noise (3.4 mm where the plate lies), more than the point spacing,
+    normals over the default 12 neighbours count a tenth of the surfaces as grazing and the
+    origin was given up; from the surfaces' viewpoint the plate was then registered ok 20 mm
+    off. Normals over a patch a few noise stds wide see the origin, and the pose is right."""
+    scan = _noisy_depth_scan("plate", 100_000 + sum(map(ord, "plate")), 2.5)
+    v, how = estimate_viewpoint(scan.points_in_scanner)
+    assert how == "the scan frame's origin" and np.allclose(v, 0)
+    model = _model(models, "plate")
+    res = register(model, scan.points_in_scanner)
+    e = pose_errors(res.model2scanner, scan.model2scanner, model, None, model_symmetries(model))
+    assert res.status == "ok"
+    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 2.0
+
+
+def test_noise_along_the_rays_of_an_oblique_face_is_not_seen_through():
+    """A box's top face seen at 60 deg incidence, its points moved along their rays by 3 mm
+    Gaussian depth noise: across the face that is 1.5 mm, and a gate of three times the
+    residuals' std across it is met along the rays only by 1.5 std, and 6.5 % of the points
+    came out "hidden". Measured along the rays, the gate takes the incidence into account
+    and leaves 0.07 % of them; the same points 30 mm behind the face stay hidden."""
+    model = Model.from_part(load_part("box"))
+    top = model.points[:, 2].max()
+    rng = np.random.default_rng(3)
+    on = np.column_stack([rng.uniform(-30, 30, 3000), rng.uniform(-20, 20, 3000), np.full(3000, top)])
+    view = np.array([[0.0, -600.0 * np.sin(np.radians(60)), top + 600.0 * np.cos(np.radians(60))]])
+    d = on - view
+    u = d / np.linalg.norm(d, axis=1, keepdims=True)
+    noisy = on + u * rng.normal(0.0, 3.0, (len(on), 1))
+    across = np.abs(noisy[:, 2] - top)
+    gate = 3.0 * 1.4826 * float(np.median(across))
+    assert gate == pytest.approx(3 * 3.0 * np.cos(np.radians(60)), rel=0.1)
+    hidden = seen_through(model, np.eye(4), noisy, view, gate)
+    assert hidden.mean() < 0.01
+    behind = on + 30.0 * u
+    assert seen_through(model, np.eye(4), behind, view, gate).all()
+
+
 def test_open3d_warnings_are_caught_and_listed(models, capfd):
     """RANSAC's 'too few correspondences' warning goes into the result, not onto the console."""
     scan = depth_scan_part(load_part("box"), seed=1)

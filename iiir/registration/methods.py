@@ -474,9 +474,9 @@ def _check_inputs(model, scan_points, method, voxel_size, belt2scanner, noise_mm
     return pts, len(given)
 
 
-def _viewpoints(viewpoint, pts, origin: bool = True) -> tuple[np.ndarray, dict]:
+def _viewpoints(viewpoint, pts, noise_mm: float, origin: bool = True) -> tuple[np.ndarray, dict]:
     if viewpoint is None:
-        v, how = estimate_viewpoint(pts, origin=origin)
+        v, how = estimate_viewpoint(pts, origin=origin, noise_mm=noise_mm)
         return v[None], {"points": v[None], "source": how}
     try:
         v = np.asarray(viewpoint, dtype=float)
@@ -541,13 +541,13 @@ def register(
             raise ValueError("the scan holds fewer than 10 points after removing isolated outliers")
         stats = scan_stats(clean, noise_mm=noise_mm)
         sym = model_symmetries(model)
-        views, view_info = _viewpoints(viewpoint, clean)
+        views, view_info = _viewpoints(viewpoint, clean, stats.noise_mm)
         pr = Problem(model, clean, views, voxel, seed, stats, belt2scanner, noise_mm)
         result, view_info = _solve(pr, method, sym, view_info)
         if _origin_sees_through(result, view_info, clean):
             # the origin was only assumed to be the scanner, and nothing in the scan confirms
             # it: the scan was exported into another frame. Its surfaces give the viewpoint.
-            views, other = _viewpoints(None, clean, origin=False)
+            views, other = _viewpoints(None, clean, stats.noise_mm, origin=False)
             again, other = _solve(replace(pr, viewpoint=views), method, sym, other)
             if again["status"] != "failed":
                 result, view_info = again, {**other, "source": other["source"] + _NOT_ORIGIN}

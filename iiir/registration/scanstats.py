@@ -185,6 +185,13 @@ def scan_normals(points: np.ndarray, k: int = K_LOCAL) -> np.ndarray:
     return np.linalg.eigh(C)[1][:, :, 0]
 
 
+def _normal_neighbours(noise_mm: float, spacing: float) -> int:
+    """Neighbours of a normal's fit: a patch ``NORMAL_PATCH_SIGMA`` noise stds in radius on
+    points this far apart, at least ``K_LOCAL`` and at most ``5 * K_LOCAL``."""
+    k = np.pi * (NORMAL_PATCH_SIGMA * noise_mm / max(spacing, 1e-12)) ** 2
+    return int(np.clip(np.ceil(k), K_LOCAL, 5 * K_LOCAL))
+
+
 def _image_plane(points: np.ndarray, viewpoint: np.ndarray):
     """(uv, depth, front): the points on the image plane of a camera at the viewpoint that
     looks at their mean direction, their distances to it, and the cosines of their rays to
@@ -499,8 +506,14 @@ ESTIMATED = "estimated from the scan's surfaces"
 FROM_GRID = "found from the scan's pixel grid"
 
 
+#: The viewpoint's normals are fitted over a patch at least this many noise stds across in
+#: radius (and at least ``K_LOCAL`` points): a patch narrower than the noise tilts with it,
+#: and the normals then count surfaces facing the scanner as grazing.
+NORMAL_PATCH_SIGMA = 2.5
+
+
 def estimate_viewpoint(
-    points: np.ndarray, max_points: int = 2000, origin: bool = True
+    points: np.ndarray, max_points: int = 2000, origin: bool = True, noise_mm: float | None = None
 ) -> tuple[np.ndarray, str]:
     """A viewpoint for a scan that came without one, and how it was found.
 
@@ -515,13 +528,18 @@ def estimate_viewpoint(
     face most, from which the fewest surfaces are seen at grazing incidence;
     of the two sides of that axis, the one from which the scan bulges outward
     (a part is seen from outside: its middle is nearer the viewer than its rim).
+
+    The normals are fitted over ``NORMAL_PATCH_SIGMA`` noise stds: ``noise_mm``
+    (:func:`scan_stats`), estimated from the points when None.
     """
     pts = np.asarray(points, dtype=float)
     sub = pts[_subsample(pts, max_points, 1)]
     spacing = float(np.median(cKDTree(sub).query(sub, k=2)[0][:, 1]))
     c = np.median(sub, axis=0)
     size = float(np.linalg.norm(np.percentile(sub, 99, axis=0) - np.percentile(sub, 1, axis=0)))
-    n = scan_normals(sub)
+    if noise_mm is None:
+        noise_mm = scan_stats(pts).noise_mm
+    n = scan_normals(sub, _normal_neighbours(noise_mm, spacing))
     if origin and np.linalg.norm(c) > size:
         u = -sub / np.linalg.norm(sub, axis=1, keepdims=True)
         facing = np.abs(np.einsum("ij,ij->i", n, u))

@@ -233,7 +233,7 @@ class Scorer:
                 deep = float(np.mean(solid & ~inl))
             if full and self.view_known:
                 # a violation is a scan point that the model itself would hide, clearly (two
-                # voxels) behind the surface in front, and that lies on the model's surface or
+                # voxels, and the gate along the rays) behind the surface in front, and that lies on the model's surface or
                 # inside its solid: a wrong pose that puts the scan on faces turned away, or a
                 # model that fills space the scanner saw into. Points off the surface outside
                 # the solid, rays that graze an edge and rays within two pixel footprints of
@@ -243,8 +243,9 @@ class Scorer:
                     T,
                     self.points,
                     self.viewpoint,
-                    max(gate, 2 * self.voxel),
+                    gate,
                     edge_mm=EDGE_SPACINGS * self.stats.spacing_mm,
+                    floor=2 * self.voxel,
                 )
                 through = float(np.mean(hidden & (inl | solid)))
             out.append(

@@ -57,16 +57,24 @@ def seen_through(
     viewpoint,
     gate: float,
     edge_mm: float = 0.0,
+    floor: float = 0.0,
 ) -> np.ndarray:
     """Scan points that the posed model would hide: the ray from the scanner to the point meets
-    the model more than ``gate`` before it (a free-space violation). Mesh models only
-    (all False for a cloud model).
+    the model well before it (a free-space violation). Mesh models only (all False for a
+    cloud model).
+
+    ``gate`` is a bound on the points' residuals across the surface; a range scanner's
+    noise lies along its rays, and across a surface seen at incidence theta it shrinks by
+    cos(theta). So "well before" is ``gate`` over the RMS cosine of the rays' incidences at
+    the model (at most ``1 / MIN_RAY_COSINE`` times ``gate``), and at least ``floor``: a
+    noisy scan's points on an oblique face lie behind it along their rays by more than the
+    gate across it.
 
     With ``edge_mm``, a point whose ray meets the model within ``edge_mm`` of one of the
     posed model's depth edges (a ray that far to the side misses the model or meets it more
     than ``gate`` nearer or farther) is not counted: a depth camera's pixels there mix the
     two depths (flying pixels), which puts them behind the front surface."""
-    hidden, t, rays = _hidden(model, model2scanner, scan_points, viewpoint, gate)
+    hidden, t, rays, gate = _hidden(model, model2scanner, scan_points, viewpoint, gate, floor)
     if edge_mm > 0 and hidden.any():
         idx = np.flatnonzero(hidden)
         origin, d = rays[idx, :3], rays[idx, 3:]
@@ -96,12 +104,16 @@ def inside(model: Model, model2scanner: np.ndarray, scan_points: np.ndarray) -> 
     return occ > 0.5
 
 
-def _hidden(model, model2scanner, scan_points, viewpoint, gate):
-    """(hidden, the distance to the model's first hit, the rays) along the rays from the
-    viewpoint to the scan points, in the model frame."""
+#: The least RMS cosine of the rays' incidences that :func:`seen_through` divides its gate by.
+MIN_RAY_COSINE = 0.3
+
+
+def _hidden(model, model2scanner, scan_points, viewpoint, gate, floor):
+    """(hidden, the distance to the model's first hit, the rays, the margin along the rays)
+    along the rays from the viewpoint to the scan points, in the model frame."""
     sc = model.scene()
     if sc is None:
-        return np.zeros(len(scan_points), bool), None, None
+        return np.zeros(len(scan_points), bool), None, None, gate
     view = views_array(viewpoint).mean(axis=0)
     to_model = invert_transform(model2scanner)
     origin = apply_transform(to_model, view[None])[0]
@@ -109,5 +121,11 @@ def _hidden(model, model2scanner, scan_points, viewpoint, gate):
     ray = p - origin
     dist = np.linalg.norm(ray, axis=1)
     rays = np.hstack([np.broadcast_to(origin, p.shape), ray / dist[:, None]])
-    t = sc.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
-    return np.isfinite(t) & (t < dist - gate), t, rays
+    hit = sc.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
+    t = hit["t_hit"].numpy()
+    met = np.isfinite(t)
+    if met.any():
+        cos = np.einsum("ij,ij->i", hit["primitive_normals"].numpy()[met], rays[met, 3:])
+        gate = gate / max(float(np.sqrt(np.mean(cos**2))), MIN_RAY_COSINE)
+    gate = max(gate, floor)
+    return met & (t < dist - gate), t, rays, gate
