@@ -642,6 +642,29 @@ def test_scan_statistics_recover_a_known_noise_and_outlier_share():
     assert st.spacing_mm == pytest.approx(1.0, rel=0.25)
 
 
+def test_cleaning_drops_exactly_the_points_with_fewer_than_six_neighbours_within_two_voxels():
+    """Against the definition, checked point by point with a k-d tree: a dense plane, points
+    on its sparse rim, lone outliers and a clump of five (each has four neighbours), for
+    every voxel from below the spacing to far above it. A scan of seven points or fewer keeps
+    the points within two voxels of all the others."""
+    from scipy.spatial import cKDTree
+
+    from iiir.registration.steps import clean_scan
+
+    rng = np.random.default_rng(5)
+    g = np.stack(np.meshgrid(np.arange(0, 60.0, 0.5), np.arange(0, 40.0, 0.5)), -1).reshape(-1, 2)
+    plane = np.column_stack([g, rng.normal(0.0, 0.1, len(g))])
+    rim = np.column_stack([rng.uniform(60, 80, 200), rng.uniform(0, 40, 200), np.zeros(200)])
+    lone = rng.uniform(-100, 200, (30, 3))
+    clump = np.array([150.0, 150.0, 150.0]) + rng.normal(0.0, 0.3, (5, 3))
+    pts = np.vstack([plane, rim, lone, clump])
+    for voxel in (0.2, 0.5, 1.0, 2.0, 5.0, 40.0):
+        d = cKDTree(pts).query(pts, k=7)[0][:, -1]
+        assert np.array_equal(clean_scan(pts, voxel), pts[d <= 2.0 * voxel])
+    assert len(clean_scan(clump, 1.0)) == 5 and len(clean_scan(clump, 0.01)) == 0
+    assert len(clean_scan(pts[:1], 1.0)) == 1
+
+
 def test_viewpoint_of_a_camera_frame_scan_is_its_origin():
     scan = depth_scan_part(load_part("plate"), seed=2)
     v, how = estimate_viewpoint(scan.points_in_scanner)

@@ -12,7 +12,7 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from ..frames import invert_transform
-from .model import Model
+from .model import Model, cell_keys
 
 reg = o3d.pipelines.registration
 
@@ -63,10 +63,23 @@ def clean_scan(points: np.ndarray, voxel_size: float) -> np.ndarray:
 
     The sixth neighbour's distance from a k-d tree (SciPy): on dense scans a radius search
     (Open3D's ``remove_radius_outlier``) returns thousands of neighbours a point and is
-    many times slower for the same answer."""
+    many times slower for the same answer. A point whose grid cell (2 voxels across its
+    diagonal) holds six others has them within 2 voxels, so only the points of sparser
+    cells are looked up: the same answer, without a tree query for most points of a
+    dense scan."""
     pts = np.asarray(points, dtype=float)
-    dist, _ = cKDTree(pts).query(pts, k=min(7, len(pts)))  # the point itself and six more
-    return pts[dist[:, -1] <= 2.0 * voxel_size]
+    radius = 2.0 * voxel_size
+    if len(pts) <= 7:  # each point's farthest other within the radius
+        dist, _ = cKDTree(pts).query(pts, k=len(pts))
+        return pts[dist.reshape(len(pts), -1)[:, -1] <= radius]
+    cells = np.floor(pts / (radius / np.sqrt(3.0) * (1.0 - 1e-9))).astype(np.int64)
+    _, inverse, counts = np.unique(cell_keys(cells), return_inverse=True, return_counts=True)
+    keep = counts[inverse.ravel()] >= 7  # the point itself and six more
+    rest = np.flatnonzero(~keep)
+    if len(rest):
+        dist, _ = cKDTree(pts).query(pts[rest], k=7)
+        keep[rest] = dist[:, -1] <= radius
+    return pts[keep]
 
 
 def preprocess(
