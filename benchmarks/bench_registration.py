@@ -5,7 +5,10 @@ features, RANSAC on feature matches with 100000 iterations and 0.999
 confidence, then point-to-plane ICP), which is also the paper's method. It
 gets what iiir's methods get: the same cleaned scan, voxel, viewpoint (the
 scan's normals face it) and the model's own outward normals; it is timed from
-the cleaning on, without any verification (it gives no status). iiir is
+the cleaning on, without any verification (it gives no status). Where a scan
+comes without a viewpoint, the reference's time includes estimating it as iiir
+does, the scan's noise estimate included (its normals are fitted over a few
+noise stds). iiir is
 ``register()``, verification (the status) included. Model preparation
 (scan-independent samples, features, grids and symmetries) is warmed up for
 both and not timed.

@@ -158,8 +158,9 @@ def study_models(names: Iterable[str]) -> dict[str, Model]:
 
 def reference_pose(model: Model, ls: LabelledScan, seed: int = 0) -> tuple[np.ndarray, float]:
     """Open3D's tutorial pipeline with what iiir's methods get: the same voxel, cleaning and
-    viewpoint (the given one, else the one iiir estimates from the scan) for the scan's
-    normals, the model's own outward normals."""
+    viewpoint (the given one, else the one iiir estimates from the scan, from the same
+    noise estimate) for the scan's normals, the model's own outward normals. Timed from the
+    cleaning on, the viewpoint's estimate included."""
     t0 = time.perf_counter()
     with quiet_open3d():
         pts = measured(ls.points)

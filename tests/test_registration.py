@@ -702,7 +702,8 @@ def test_noise_along_the_rays_of_an_oblique_face_is_not_seen_through():
     model = Model.from_part(load_part("box"))
     top = model.points[:, 2].max()
     rng = np.random.default_rng(3)
-    on = np.column_stack([rng.uniform(-30, 30, 3000), rng.uniform(-20, 20, 3000), np.full(3000, top)])
+    xy = rng.uniform([-30, -20], [30, 20], (3000, 2))
+    on = np.column_stack([xy, np.full(3000, top)])
     view = np.array([[0.0, -600.0 * np.sin(np.radians(60)), top + 600.0 * np.cos(np.radians(60))]])
     d = on - view
     u = d / np.linalg.norm(d, axis=1, keepdims=True)

@@ -233,11 +233,12 @@ class Scorer:
                 deep = float(np.mean(solid & ~inl))
             if full and self.view_known:
                 # a violation is a scan point that the model itself would hide, clearly (two
-                # voxels, and the gate along the rays) behind the surface in front, and that lies on the model's surface or
-                # inside its solid: a wrong pose that puts the scan on faces turned away, or a
-                # model that fills space the scanner saw into. Points off the surface outside
-                # the solid, rays that graze an edge and rays within two pixel footprints of
-                # one of the posed model's depth edges (flying pixels) are not.
+                # voxels, and the gate measured along the rays) behind the surface in front,
+                # and that lies on the model's surface or inside its solid: a wrong pose that
+                # puts the scan on faces turned away, or a model that fills space the scanner
+                # saw into. Points off the surface outside the solid, rays that graze an edge
+                # and rays within two pixel footprints of one of the posed model's depth edges
+                # (flying pixels) are not.
                 hidden = seen_through(
                     self.model,
                     T,
