@@ -825,3 +825,44 @@ def test_a_plates_half_turns_are_its_near_twins_and_a_bunnys_turns_are_not(model
     panel = near_twins(_model(models, "panel"))
     assert panel.tolist() == [a == 180.0 for _ in range(3) for a in TWIN_ANGLES]
     assert not near_twins(evaluation.study_models(["bunny"])["bunny"]).any()
+
+
+def test_a_hopeless_turned_twin_stops_after_its_first_fit_and_stays_hopeless():
+    """The real bunny's turned twins are about 7 behind its pose in evidence after their
+    first surface fit and stay there when refined to the end. All nine of its quarter and
+    half turns stop early, as other poses than the fully refined ones, and both lie far
+    beyond the close margin (the rivals that grading weighs), so stopping them changes no
+    status."""
+    from iiir.registration.methods import (
+        CLOSE_EVIDENCE,
+        HOPELESS_TWIN_EVIDENCE,
+        Problem,
+        _evidence,
+        _turned,
+        refine_distinct,
+    )
+    from iiir.registration.scanstats import scan_spacing
+    from iiir.registration.steps import auto_voxel, clean_scan
+
+    bunny = evaluation.study_models(["bunny"])["bunny"]
+    scan = [s for s in evaluation.bunny_scans(0) if s.name == "bun000"][0]
+    res = register(bunny, scan.points, seed=0)
+    assert res.status == "ok"
+    best = res.model2scanner
+    voxel = auto_voxel(bunny, scan_spacing(scan.points))
+    clean = clean_scan(scan.points, voxel)
+    view = np.asarray(res.to_dict()["viewpoint"]["points"], dtype=float).reshape(-1, 3)
+    pr = Problem(bunny, clean, view, voxel, 0, scan_stats(clean))
+    scorer = pr.scorer()
+    sym = model_symmetries(bunny)
+    early = 0
+    for twin in _turned(pr, best):
+        stopped = refine_distinct(pr, [twin], sym, done=[best], hopeless=(scorer, best))
+        full = refine_distinct(pr, [twin], sym, done=[best])
+        for T in full:
+            assert _evidence(scorer, [best, T], T) > 10 * CLOSE_EVIDENCE
+        for T in stopped:
+            if not any(np.allclose(T, F) for F in full):
+                early += 1
+                assert _evidence(scorer, [best, T], T) > HOPELESS_TWIN_EVIDENCE
+    assert early == 9

@@ -107,6 +107,11 @@ NEAR_TWIN_SHARE = 0.02
 #: Twins are refined for the best pose, and again for a new best after finishing (at most
 #: this many rounds).
 TWIN_ROUNDS = 2
+#: A turned twin (not a near-symmetry) stops after its first surface fit when the evidence
+#: against it is then above this (ten times the close margin). In the 30-seed study (one-off,
+#: 482 such twins) none that ended within an evidence of 1 of the best had more than 1.72
+#: after its first fit; the bunny's have about 7.
+HOPELESS_TWIN_EVIDENCE = 10 * CLOSE_EVIDENCE
 
 
 @dataclass(frozen=True)
@@ -283,19 +288,33 @@ def refine(pr: Problem, T: np.ndarray, go_on=None) -> np.ndarray:
 
 
 def refine_distinct(
-    pr: Problem, poses: list[np.ndarray], sym: Symmetries, done: list[np.ndarray] = ()
+    pr: Problem,
+    poses: list[np.ndarray],
+    sym: Symmetries,
+    done: list[np.ndarray] = (),
+    hopeless: tuple[Scorer, np.ndarray] | None = None,
 ) -> list[np.ndarray]:
     """The poses refined finely, in order, leaving out any that reaches a pose already refined
     (within ``DISTINCT_POSE_SHARE``, up to the model's symmetries), here or in ``done``:
     grading would merge it with that one. A mesh model's refinement stops such a pose after
-    its first surface fit."""
+    its first surface fit; with ``hopeless`` (a scorer and the best pose), also one that the
+    evidence then puts more than ``HOPELESS_TWIN_EVIDENCE`` behind the best (it is kept as it
+    is)."""
     known, fine = list(done), []
 
     def new(T: np.ndarray) -> bool:
         return _distinct(pr, T, known, sym)
 
+    def go_on(T: np.ndarray) -> bool:
+        if not new(T):
+            return False
+        if hopeless is None:
+            return True
+        scorer, best = hopeless
+        return _evidence(scorer, [best, T], T) <= HOPELESS_TWIN_EVIDENCE
+
     for T in poses:
-        T = refine(pr, T, go_on=new)
+        T = refine(pr, T, go_on=go_on)
         if new(T):
             known.append(T)
             fine.append(T)
@@ -324,8 +343,10 @@ def _twins(
 ):
     """The poses and the quarter and half turns of ``best`` (aligned), refined in the order
     the screen ranks them, leaving out any that is the same answer as one of the poses: the
-    first always, each next one while the last one refined comes within three times the
-    ambiguity margin of the best (``MAX_TURNS`` at most). A near-symmetric part's turns all
+    first always (stopped after its first surface fit when the evidence then puts it more
+    than ``HOPELESS_TWIN_EVIDENCE`` behind the best, unless it is a near-symmetry), each next
+    one while the last one refined comes within three times the ambiguity margin of the best
+    (``MAX_TURNS`` at most). A near-symmetric part's turns all
     explain the scan about equally well and the right pose may be any of them; a part
     without such twins stops after one. The turns that are near-symmetries of the model
     (:func:`near_twins`) come first and are all refined: the screen's coarse poses cannot
@@ -340,7 +361,8 @@ def _twins(
     for k, c in enumerate(c for c in ranked if _distinct(pr, c.model2scanner, fine, sym)):
         if not (go_on or id(c.model2scanner) in near):
             break
-        new = refine_distinct(pr, [c.model2scanner], sym, done=fine)
+        hopeless = None if id(c.model2scanner) in near else (scorer, best)
+        new = refine_distinct(pr, [c.model2scanner], sym, done=fine, hopeless=hopeless)
         fine = fine + new
         if k + 1 == MAX_TURNS:
             break
