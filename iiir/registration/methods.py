@@ -343,12 +343,12 @@ def _twins(
 ):
     """The poses and the quarter and half turns of ``best`` (aligned), refined in the order
     the screen ranks them, leaving out any that is the same answer as one of the poses: the
-    first always (stopped after its first surface fit when the evidence then puts it more
-    than ``HOPELESS_TWIN_EVIDENCE`` behind the best, unless it is a near-symmetry), each next
-    one while the last one refined comes within three times the ambiguity margin of the best
-    (``MAX_TURNS`` at most). A near-symmetric part's turns all
-    explain the scan about equally well and the right pose may be any of them; a part
-    without such twins stops after one. The turns that are near-symmetries of the model
+    first always, each next one while the last one refined comes within three times the
+    ambiguity margin of the best (``MAX_TURNS`` at most). A twin that is not a near-symmetry
+    stops after its first surface fit when the evidence then puts it more than
+    ``HOPELESS_TWIN_EVIDENCE`` behind the best. A near-symmetric part's turns all explain
+    the scan about equally well and the right pose may be any of them; a part without such
+    twins stops after one. The turns that are near-symmetries of the model
     (:func:`near_twins`) come first and are all refined: the screen's coarse poses cannot
     rank them."""
     turned = _turned(pr, best)
