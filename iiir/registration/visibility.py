@@ -72,8 +72,9 @@ def seen_through(
 
     With ``edge_mm``, a point whose ray meets the model within ``edge_mm`` of one of the
     posed model's depth edges (a ray that far to the side misses the model or meets it more
-    than that margin along the rays nearer or farther) is not counted: a depth camera's pixels there mix the
-    two depths (flying pixels), which puts them behind the front surface."""
+    than that margin along the rays nearer or farther) is not counted: a depth camera's
+    pixels there mix the two depths (flying pixels), which puts them behind the front
+    surface."""
     hidden, t, rays, gate = _hidden(model, model2scanner, scan_points, viewpoint, gate, floor)
     if edge_mm > 0 and hidden.any():
         idx = np.flatnonzero(hidden)
