@@ -8,10 +8,9 @@ scan's normals face it) and the model's own outward normals; it is timed from
 the cleaning on, without any verification (it gives no status). Where a scan
 comes without a viewpoint, the reference's time includes estimating it as iiir
 does, the scan's noise estimate included (its normals are fitted over a few
-noise stds). iiir is
-``register()``, verification (the status) included. Model preparation
-(scan-independent samples, features, grids and symmetries) is warmed up for
-both and not timed.
+noise stds). iiir is ``register()``, verification (the status) included. Model
+preparation (scan-independent samples, features, grids and symmetries) is
+warmed up for both and not timed.
 
 Two sets, in one run:
 
