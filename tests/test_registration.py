@@ -24,6 +24,7 @@ from iiir.registration import (
     refine_surface,
     register,
     scan_stats,
+    verify,
 )
 from iiir.registration.scanstats import (
     FROM_GRID,
@@ -866,3 +867,94 @@ def test_a_hopeless_turned_twin_stops_after_its_first_fit_and_stays_hopeless():
                 early += 1
                 assert _evidence(scorer, [best, T], T) > HOPELESS_TWIN_EVIDENCE
     assert early == 9
+
+
+def _on_table(name: str, seed: int, margin_mm: float):
+    """A depth-camera scan of a part on a table that the user cut off ``margin_mm`` above
+    its plane, and the table's plane in the camera frame (unit normal toward the camera)."""
+    part = load_part(name)
+    scan = depth_scan_part(
+        part,
+        seed=7919 * seed + sum(map(ord, name)),
+        camera=DepthCameraModel(table_margin_mm=margin_mm),
+    )
+    yaw = Rotation.from_euler("z", scan.placement["yaw_deg"], degrees=True).as_matrix()
+    rest = part.stable_poses()[scan.placement["stable_index"]].model2rest
+    world2camera = scan.model2scanner @ np.linalg.inv(make_transform(yaw, np.zeros(3)) @ rest)
+    n = world2camera[:3, 2]
+    plane = np.append(n, -n @ world2camera[:3, 3])
+    return part, scan, plane if plane[3] > 0 else -plane
+
+
+def _support_inputs(model, scan_points, T, noise_mm):
+    residuals = model.distance(apply_transform(np.linalg.inv(T), scan_points))
+    return model, T, scan_points, residuals, 3.0 * noise_mm, np.zeros((1, 3))
+
+
+def test_the_table_left_in_a_scan_is_the_parts_support_not_a_misfit(models):
+    """A user cut the table off 1 mm above its plane: with 1 to 2.5 mm of depth noise,
+    28 % of the plate's scan is still table, and the right pose failed, "only 72 % of the
+    scan lies on the model" (one-off: 22 of 36 such scans failed, 18 of them right). The
+    points off the model on a plane that the posed part rests on, in the open, are its
+    support: left out of the fitness, the pose is ok. The plane found is the table's, raised
+    by the noise tail that the cut left (it keeps only points above the margin)."""
+    part, scan, table = _on_table("plate", 0, 1.0)
+    model = _model(models, "plate")
+    res = register(model, scan.points_in_scanner)
+    assert res.status == "ok", res.reason
+    e = pose_errors(res.model2scanner, scan.model2scanner, model, None, model_symmetries(model))
+    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 2.0, e
+    plane = np.asarray(res.support["plane"])
+    assert np.degrees(np.arccos(plane[:3] @ table[:3])) < 1.0
+    centre = scan.model2scanner[:3, 3]
+    raised = (table[:3] @ centre + table[3]) - (plane[:3] @ centre + plane[3])
+    noise = res.scan["noise_mm"]
+    assert 1.0 < raised < 1.0 + 3 * noise, (raised, noise)
+    # the share: about the scan's points on the table, off the part
+    pts = scan.points_in_scanner
+    off_part = model.distance(apply_transform(np.linalg.inv(scan.model2scanner), pts)) > 5.0
+    on_table = off_part & (pts @ table[:3] + table[3] < 1.0 + 5 * noise)
+    assert abs(res.support["share"] - on_table.mean()) < 0.05, (res.support, on_table.mean())
+    # with the table cut as the twin's user cuts it (5 mm), there is no support to leave out
+    _, clean, _ = _on_table("plate", 0, 5.0)
+    assert register(model, clean.points_in_scanner).support == {}
+
+
+def test_a_support_is_under_the_part_touching_it_and_in_the_open(models):
+    """What is not a support: the table under a part floating above it; a face of the part
+    itself, left off the model by a pose slid along it (the part lies behind its own faces);
+    a plane whose points the posed part would hide from the scanner."""
+    part, scan, table = _on_table("plate", 0, 1.0)
+    model = _model(models, "plate")
+    noise = scan_stats(scan.points_in_scanner).noise_mm
+    T = scan.model2scanner
+    assert verify.support_share(*_support_inputs(model, scan.points_in_scanner, T, noise))
+    lifted = make_transform(np.eye(3), 4 * 3 * noise * table[:3]) @ T
+    assert (
+        verify.support_share(*_support_inputs(model, scan.points_in_scanner, lifted, noise)) is None
+    )
+    # the box's top face, slid along by 40 % of the box
+    box = _model(models, "box")
+    ls = next(iter(evaluation.depth_scans(["box"], [2], world_share=0.0)))
+    noise = scan_stats(ls.points).noise_mm
+    up = ls.truth[:3, :3] @ np.array([0.0, 0.0, 1.0])
+    along = perpendicular(up[None])[0]
+    slid = make_transform(np.eye(3), 0.4 * box.scale_mm * along) @ ls.truth
+    args = _support_inputs(box, ls.points, slid, noise)
+    assert np.mean(args[3] >= args[4]) > 0.1  # much of the scan is off the slid model
+    assert verify.support_share(*args) is None
+    # a plane behind the box, touching its farthest corner and facing the scanner: the
+    # scan's points on it, behind the box from the scanner, are seen through the box
+    toward = -ls.truth[:3, 3] / np.linalg.norm(ls.truth[:3, 3])
+    corners = apply_transform(ls.truth, box.mesh[0])
+    behind = ls.truth[:3, 3] - (ls.truth[:3, 3] - corners).dot(toward).max() * toward
+    u = perpendicular(toward[None])[0]
+    g = np.linspace(-0.2, 0.2, 41) * box.scale_mm
+    wall = (behind + g[:, None, None] * u + g[None, :, None] * np.cross(toward, u)).reshape(-1, 3)
+    args = _support_inputs(box, wall, ls.truth, noise)
+    assert np.mean(args[3] >= args[4]) > 0.9  # off the box
+    assert verify.support_share(*args) is None
+    # the same wall, moved aside of the box into the open, is a support (the box touches it)
+    aside = wall + 1.0 * box.scale_mm * u
+    args = _support_inputs(box, aside, ls.truth, noise)
+    assert verify.support_share(*args) is not None

@@ -62,11 +62,13 @@ from .verify import (
     MIN_EVIDENCE,
     Candidate,
     Scorer,
+    Support,
     decide,
     merge,
     pose_distance,
     pose_std,
     slides,
+    support_share,
     surface_information,
     symmetric_distance,
 )
@@ -728,6 +730,17 @@ def _grade(
     chosen = own or cands[0]
     H = surface_information(model, pr.scan, chosen.model2scanner, pr.viewpoint)
     std = pose_std(model, pr.scan, chosen.model2scanner, pr.viewpoint, H)
+    found: list[Support | None] = []
+
+    def support() -> Support | None:
+        T = chosen.model2scanner
+        found.append(
+            support_share(
+                model, T, scorer.points, scorer.residuals(T), 3.0 * sigma, pr.viewpoint, pr.seed
+            )
+        )
+        return found[-1]
+
     status, reason = decide(
         model,
         cands,
@@ -739,6 +752,7 @@ def _grade(
         refined,
         lambda: _slide_log_lr(pr, chosen.model2scanner, H, sigma, sym, scorer),
         sym,
+        support,
     )
     pose = (
         chosen.model2scanner
@@ -759,4 +773,5 @@ def _grade(
         reason=reason,
         noise_mm=sigma,
         pose_std=std,
+        support=found[0].to_dict() if found and found[0] is not None else {},
     )

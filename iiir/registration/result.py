@@ -36,6 +36,9 @@ class RegistrationResult:
     viewpoint: dict[str, Any] = field(default_factory=dict)
     voxel_mm: float = float("nan")
     warnings: list[str] = field(default_factory=list)
+    # the scan's points on the table or belt under the part, when the fitness needed them left
+    # out: {"share": of the scan, "plane": (a, b, c, d) in S}; empty otherwise
+    support: dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -51,6 +54,7 @@ class RegistrationResult:
             "fitness": self.fitness,
             "inlier_rmse_mm": self.inlier_rmse_mm,
             "coverage": self.coverage,
+            "support": self.support,
             "noise_mm": self.noise_mm,
             "pose_std": asdict(self.pose_std) if self.pose_std is not None else {},
             "symmetries": self.symmetries,
@@ -108,6 +112,7 @@ class RegistrationResult:
             viewpoint=dict(d.get("viewpoint") or {}),
             voxel_mm=num("voxel_mm"),
             warnings=list(d.get("warnings") or []),
+            support=dict(d.get("support") or {}),
         )
 
     @classmethod

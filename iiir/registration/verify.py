@@ -30,12 +30,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import open3d as o3d
 from scipy.spatial import cKDTree
 
 from ..frames import apply_transform, invert_transform, rotation_angle
 from .model import Model, cell_keys
 from .scanstats import ScanStats
-from .steps import subsample
+from .steps import subsample, to_cloud, views_array
 from .surface import SurfaceObjective, apply_step, pose_directions
 from .symmetry import Symmetries
 from .visibility import inside, seen_through, visible_samples
@@ -86,6 +87,10 @@ FINISH_POINTS = 20000
 #: The scan pins the pose down when the predicted std stays below these shares of the
 #: model's size (translation) and these degrees (rotation).
 MAX_POSE_STD_SHARE, MAX_POSE_STD_DEG = 0.01, 1.0
+#: A support plane (:func:`support_share`) is sought among the points off the model with this
+#: many RANSAC iterations (Open3D's ``segment_plane``), and counts only when at most this
+#: share of its points lie where the posed model would hide them.
+SUPPORT_RANSAC_ITERATIONS, MAX_SUPPORT_HIDDEN = 500, 0.05
 
 
 @dataclass(frozen=True)
@@ -349,6 +354,60 @@ def pose_std(model: Model, scan: np.ndarray, T: np.ndarray, viewpoint, H=None) -
     )
 
 
+@dataclass(frozen=True)
+class Support:
+    """The scan points off the posed model that lie on a plane the part rests on."""
+
+    share: float  # of the scan points
+    plane: np.ndarray  # (a, b, c, d): a x + b y + c z + d = 0 in S, the normal toward the scanner
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"share": self.share, "plane": self.plane}
+
+
+def support_share(
+    model: Model,
+    T: np.ndarray,
+    points: np.ndarray,
+    residuals: np.ndarray,
+    gate: float,
+    viewpoint,
+    seed: int = 0,
+) -> Support | None:
+    """The points of a scan off the posed model that are the table or belt the part rests on
+    (what is left of it after a user's crop), or None.
+
+    Among the points beyond the gate from the model, the plane that holds the most (RANSAC,
+    within the gate) is the part's support when
+
+    - the posed model lies on the scanner's side of it and touches it, within the gate: a
+      part rests on its support, and the scanner sees the support around it;
+    - its points lie in the open: at most ``MAX_SUPPORT_HIDDEN`` of them where the posed
+      model would hide them (:func:`~iiir.registration.visibility.seen_through`).
+
+    A face of the part itself is no support: the part lies behind its own faces, seen from
+    the scanner, so a wrong pose that leaves one of them off the model is not excused; nor
+    is a model smaller than the part (its faces lie behind the plane of the scan's extra
+    surface, or it hides that surface's points)."""
+    off = np.flatnonzero(residuals >= gate)
+    if len(off) < 3:
+        return None
+    o3d.utility.random.seed(seed)
+    plane, idx = to_cloud(points[off]).segment_plane(gate, 3, SUPPORT_RANSAC_ITERATIONS)
+    plane = np.asarray(plane, dtype=float) / np.linalg.norm(plane[:3])
+    view = views_array(viewpoint).mean(axis=0)
+    if plane[:3] @ view + plane[3] < 0:
+        plane = -plane
+    pts = model.mesh[0] if model.mesh is not None else model.points
+    height = apply_transform(T, pts) @ plane[:3] + plane[3]
+    if not -gate <= height.min() <= gate:
+        return None
+    on = points[off[np.asarray(idx, dtype=int)]]
+    if np.mean(seen_through(model, T, on, viewpoint, gate)) > MAX_SUPPORT_HIDDEN:
+        return None
+    return Support(len(on) / len(points), plane)
+
+
 def slides(model: Model, T: np.ndarray, H: np.ndarray, distance_mm: float) -> list[np.ndarray]:
     """T moved both ways along each direction that the visible surfaces leave free (the
     outline-held directions of the information ``H`` at T, :func:`pose_std`), each by
@@ -385,6 +444,7 @@ def decide(
     refined_sigma_mm: float | None = None,
     slide_log_lr: Callable[[], float] = lambda: np.inf,
     sym: Symmetries | None = None,
+    support: Callable[[], Support | None] = lambda: None,
 ) -> tuple[str, str]:
     """The status rules: ``failed``, ``ambiguous`` or ``ok``.
 
@@ -404,7 +464,9 @@ def decide(
     scan as well. ``refined_sigma_mm`` is the
     residual noise of the best refinement of ``own`` (not a rival of it): where it fits and
     ``own`` does not, the reason says that the pose is near the fit, not that the model
-    does not match.
+    does not match. ``support`` (asked only when the fitness falls short) finds the scan's
+    points on the table or belt under the part (:func:`support_share`): they are left out of
+    the share that must lie on the model.
     """
     best = candidates[0]
     own = own or best
@@ -423,7 +485,14 @@ def decide(
             f"scan's noise ({own_noise:.3g} mm): the model does not match the scan"
         )
     need = max(MIN_FITNESS, 1.0 - stats.outlier_fraction - FITNESS_MARGIN)
-    if own.fitness < need:
+    below = support() if own.fitness < need else None
+    if below is not None and own.fitness / (1.0 - below.share) < need:
+        return "failed", (
+            f"only {own.fitness / (1.0 - below.share):.1%} of the scan off its support plane "
+            f"({below.share:.1%} of it) lies on the model (at least {need:.1%} needed: the "
+            f"scan's own outliers are {stats.outlier_fraction:.1%})"
+        )
+    if own.fitness < need and below is None:
         return "failed", (
             f"only {own.fitness:.1%} of the scan lies on the model (at least {need:.1%} needed: "
             f"the scan's own outliers are {stats.outlier_fraction:.1%})"
