@@ -869,14 +869,14 @@ def test_a_hopeless_turned_twin_stops_after_its_first_fit_and_stays_hopeless():
     assert early == 9
 
 
-def _on_table(name: str, seed: int, margin_mm: float):
+def _on_table(name: str, seed: int, margin_mm: float, noise_mm: float = 1.0):
     """A depth-camera scan of a part on a table that the user cut off ``margin_mm`` above
     its plane, and the table's plane in the camera frame (unit normal toward the camera)."""
     part = load_part(name)
     scan = depth_scan_part(
         part,
         seed=7919 * seed + sum(map(ord, name)),
-        camera=DepthCameraModel(table_margin_mm=margin_mm),
+        camera=DepthCameraModel(table_margin_mm=margin_mm, noise_mm=noise_mm),
     )
     yaw = Rotation.from_euler("z", scan.placement["yaw_deg"], degrees=True).as_matrix()
     rest = part.stable_poses()[scan.placement["stable_index"]].model2rest
@@ -905,7 +905,7 @@ def test_the_table_left_in_a_scan_is_the_parts_support_not_a_misfit(models):
     e = pose_errors(res.model2scanner, scan.model2scanner, model, None, model_symmetries(model))
     assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 2.0, e
     plane = np.asarray(res.support["plane"])
-    assert np.degrees(np.arccos(plane[:3] @ table[:3])) < 1.0
+    assert plane[:3] @ table[:3] > np.cos(np.radians(1.0))
     centre = scan.model2scanner[:3, 3]
     raised = (table[:3] @ centre + table[3]) - (plane[:3] @ centre + plane[3])
     noise = res.scan["noise_mm"]
@@ -928,10 +928,10 @@ def test_a_support_is_under_the_part_touching_it_and_in_the_open(models):
     model = _model(models, "plate")
     noise = scan_stats(scan.points_in_scanner).noise_mm
     T = scan.model2scanner
-    assert verify.support_share(*_support_inputs(model, scan.points_in_scanner, T, noise))
+    assert verify.find_support(*_support_inputs(model, scan.points_in_scanner, T, noise))
     lifted = make_transform(np.eye(3), 4 * 3 * noise * table[:3]) @ T
     assert (
-        verify.support_share(*_support_inputs(model, scan.points_in_scanner, lifted, noise)) is None
+        verify.find_support(*_support_inputs(model, scan.points_in_scanner, lifted, noise)) is None
     )
     # the box's top face, slid along by 40 % of the box
     box = _model(models, "box")
@@ -942,19 +942,42 @@ def test_a_support_is_under_the_part_touching_it_and_in_the_open(models):
     slid = make_transform(np.eye(3), 0.4 * box.scale_mm * along) @ ls.truth
     args = _support_inputs(box, ls.points, slid, noise)
     assert np.mean(args[3] >= args[4]) > 0.1  # much of the scan is off the slid model
-    assert verify.support_share(*args) is None
-    # a plane behind the box, touching its farthest corner and facing the scanner: the
-    # scan's points on it, behind the box from the scanner, are seen through the box
-    toward = -ls.truth[:3, 3] / np.linalg.norm(ls.truth[:3, 3])
-    corners = apply_transform(ls.truth, box.mesh[0])
-    behind = ls.truth[:3, 3] - (ls.truth[:3, 3] - corners).dot(toward).max() * toward
-    u = perpendicular(toward[None])[0]
-    g = np.linspace(-0.2, 0.2, 41) * box.scale_mm
-    wall = (behind + g[:, None, None] * u + g[None, :, None] * np.cross(toward, u)).reshape(-1, 3)
-    args = _support_inputs(box, wall, ls.truth, noise)
-    assert np.mean(args[3] >= args[4]) > 0.9  # off the box
-    assert verify.support_share(*args) is None
-    # the same wall, moved aside of the box into the open, is a support (the box touches it)
-    aside = wall + 1.0 * box.scale_mm * u
-    args = _support_inputs(box, aside, ls.truth, noise)
-    assert verify.support_share(*args) is not None
+    assert verify.find_support(*args) is None
+    # the table under the box: its points where the box hides them from the scanner are seen
+    # through the box; in the open around it, they are its support
+    _, on_table, table = _on_table("box", 2, 5.0)
+    T = on_table.model2scanner
+    centre = T[:3, 3] - (T[:3, 3] @ table[:3] + table[3]) * table[:3]
+    u = perpendicular(table[:3][None])[0]
+    g = np.linspace(-1.0, 1.0, 81) * box.scale_mm
+    grid = (centre + g[:, None, None] * u + g[None, :, None] * np.cross(table[:3], u)).reshape(
+        -1, 3
+    )
+    hidden = seen_through(box, T, grid, np.zeros((1, 3)), 1.0)
+    off = box.distance(apply_transform(np.linalg.inv(T), grid)) > 3 * 3.0 * noise
+    assert np.mean(hidden & off) > 0.05
+    assert verify.find_support(*_support_inputs(box, grid[hidden & off], T, noise)) is None
+    found = verify.find_support(*_support_inputs(box, grid[~hidden & off], T, noise))
+    assert found is not None and found.share > 0.9
+    assert found.plane[:3] @ table[:3] > np.cos(np.radians(0.1))
+    # tilted by 10 deg, the box no longer rests on the plane with one of its faces
+    tilt = make_transform(Rotation.from_rotvec(np.radians(10) * u).as_matrix(), np.zeros(3))
+    tilted = make_transform(tilt[:3, :3], centre - tilt[:3, :3] @ centre) @ T
+    args = _support_inputs(box, grid[~hidden & off], tilted, noise)
+    assert verify.find_support(*args) is None
+
+
+def test_a_twin_upside_down_does_not_win_on_the_table_left_in_the_scan(models):
+    """The notched block on a table cut 0.5 mm above its plane, with 0.5 mm of depth noise:
+    the block turned upside down puts its notch against the table, where the notch's walls
+    explain the table's points near the block's foot, and it won by 2 log LR 113 and came
+    back ok (one-off, before the support was left out). It rests on no face of its own
+    there, so the support is sought at the other candidates too; the right one rests on it,
+    and without the table's points the scan tells the right pose from its twin."""
+    _, scan, _ = _on_table("notched_block", 3, 0.5, noise_mm=0.5)
+    model = _model(models, "notched_block")
+    res = register(model, scan.points_in_scanner, seed=3)
+    e = pose_errors(res.model2scanner, scan.model2scanner, model, None, model_symmetries(model))
+    assert res.status == "ok", res.reason
+    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 2.0, e
+    assert res.support["share"] > 0.1

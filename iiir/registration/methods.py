@@ -53,22 +53,31 @@ from .scanstats import (
     scan_stats,
 )
 from .search import align_batch, belt_hypotheses, global_hypotheses
-from .steps import auto_voxel, clean_scan, fgr, measured, paper_pipeline, refine_icp
+from .steps import (
+    auto_voxel,
+    clean_scan,
+    fgr,
+    measured,
+    paper_pipeline,
+    refine_icp,
+    subsample,
+)
 from .surface import LOOSE_SHARE, refine_surface
 from .symmetry import Symmetries, canonical, model_symmetries
 from .verify import (
     FINISH_POINTS,
     MAX_SEEN_THROUGH,
     MIN_EVIDENCE,
+    MIN_SUPPORT_SHARE,
     Candidate,
     Scorer,
     Support,
     decide,
+    find_support,
     merge,
     pose_distance,
     pose_std,
     slides,
-    support_share,
     surface_information,
     symmetric_distance,
 )
@@ -630,6 +639,49 @@ def _unconfirmed(view_info: dict, scan: np.ndarray) -> bool:
 
 
 def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
+    """:func:`_solve_once`, and again without the scan's points on the table or belt under the
+    part when one of the answer's candidates rests on them (:func:`_support`): they are no
+    more part of the part than the scan's outliers, but they are not alike for every pose:
+    they pull the refinements, and a twin whose surface passes near them wins on them. The
+    result's ``support`` gives their share of the scan and their plane."""
+    result, info = _solve_once(pr, method, sym, view_info)
+    found = _support(pr, result)
+    if found is None:
+        return {**result, "support": {}}, info
+    support, T = found
+    kept = pr.scan[~support.on(pr.model, T, pr.scan)]
+    pr = replace(pr, scan=kept, stats=scan_stats(kept, noise_mm=pr.noise_mm))
+    result, info = _solve_once(pr, method, sym, view_info)
+    return {**result, "support": support.to_dict()}, info
+
+
+#: The scan's support is sought at this many of the result's candidate poses, best first.
+SUPPORT_CANDIDATES = 4
+
+
+def _support(pr: Problem, result: dict) -> tuple[Support, np.ndarray] | None:
+    """The scan's points on the part's support (:func:`~iiir.registration.verify.find_support`)
+    at the first of the result's candidates (``SUPPORT_CANDIDATES`` at most) on which the part
+    rests, when they are at least ``MIN_SUPPORT_SHARE`` of the scan and leave at least 10
+    points: (the support, that pose); else None. Not only at the answer's: a twin that lies
+    upside down, its distinguishing feature against the table, can win on the table's points,
+    and it rests on no face there."""
+    gate = 3.0 * result["noise_mm"]
+    noise = pr.stats.noise_mm if pr.noise_mm is None else pr.noise_mm
+    pts = subsample(pr.scan, 3000)
+    for c in result["candidates"][:SUPPORT_CANDIDATES]:
+        T = c.model2scanner
+        d = pr.model.distance(apply_transform(invert_transform(T), pts))
+        support = find_support(pr.model, T, pts, d, gate, pr.viewpoint, pr.seed, 3.0 * noise)
+        if support is None:
+            continue
+        share = float(np.mean(support.on(pr.model, T, pr.scan)))
+        if share >= MIN_SUPPORT_SHARE and (1.0 - share) * len(pr.scan) >= 10:
+            return replace(support, share=share), T
+    return None
+
+
+def _solve_once(pr: Problem, method: str, sym: Symmetries, view_info: dict):
     """Propose, settle and grade with one viewpoint: (the result's fields, the viewpoint).
 
     With the viewpoint estimated, the side of the scan it lies on is a guess: the other
@@ -730,17 +782,6 @@ def _grade(
     chosen = own or cands[0]
     H = surface_information(model, pr.scan, chosen.model2scanner, pr.viewpoint)
     std = pose_std(model, pr.scan, chosen.model2scanner, pr.viewpoint, H)
-    found: list[Support | None] = []
-
-    def support() -> Support | None:
-        T = chosen.model2scanner
-        found.append(
-            support_share(
-                model, T, scorer.points, scorer.residuals(T), 3.0 * sigma, pr.viewpoint, pr.seed
-            )
-        )
-        return found[-1]
-
     status, reason = decide(
         model,
         cands,
@@ -752,7 +793,6 @@ def _grade(
         refined,
         lambda: _slide_log_lr(pr, chosen.model2scanner, H, sigma, sym, scorer),
         sym,
-        support,
     )
     pose = (
         chosen.model2scanner
@@ -773,5 +813,4 @@ def _grade(
         reason=reason,
         noise_mm=sigma,
         pose_std=std,
-        support=found[0].to_dict() if found and found[0] is not None else {},
     )

@@ -91,6 +91,12 @@ MAX_POSE_STD_SHARE, MAX_POSE_STD_DEG = 0.01, 1.0
 #: many RANSAC iterations (Open3D's ``segment_plane``), and counts only when at most this
 #: share of its points lie where the posed model would hide them.
 SUPPORT_RANSAC_ITERATIONS, MAX_SUPPORT_HIDDEN = 500, 0.05
+#: A support plane is one the posed part rests on: one of the model's stable faces lies on it
+#: within this tilt (deg; the belt prior's tolerance).
+SUPPORT_TILT_DEG = 3.0
+#: A support holding less than this share of the scan is left in it (too few points to
+#: change a fitness or a likelihood ratio).
+MIN_SUPPORT_SHARE = 0.01
 
 
 @dataclass(frozen=True)
@@ -360,12 +366,23 @@ class Support:
 
     share: float  # of the scan points
     plane: np.ndarray  # (a, b, c, d): a x + b y + c z + d = 0 in S, the normal toward the scanner
+    thickness: float  # its points lie within this of the plane
+    gate: float  # and beyond this from the model
 
     def to_dict(self) -> dict[str, Any]:
         return {"share": self.share, "plane": self.plane}
 
+    def on(self, model: Model, T: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Which of the points lie on the support: within its thickness of its plane and
+        beyond the gate from the model posed at T."""
+        near = np.abs(points @ self.plane[:3] + self.plane[3]) < self.thickness
+        idx = np.flatnonzero(near)
+        off = model.distance(apply_transform(invert_transform(T), points[idx])) >= self.gate
+        near[idx[~off]] = False
+        return near
 
-def support_share(
+
+def find_support(
     model: Model,
     T: np.ndarray,
     points: np.ndarray,
@@ -373,15 +390,17 @@ def support_share(
     gate: float,
     viewpoint,
     seed: int = 0,
+    thickness: float | None = None,
 ) -> Support | None:
     """The points of a scan off the posed model that are the table or belt the part rests on
     (what is left of it after a user's crop), or None.
 
     Among the points beyond the gate from the model, the plane that holds the most (RANSAC,
-    within the gate) is the part's support when
+    within ``thickness``: three of the scan's own noise stds; the gate when not given) is
+    the part's support when
 
-    - the posed model lies on the scanner's side of it and touches it, within the gate: a
-      part rests on its support, and the scanner sees the support around it;
+    - the posed part rests on it: the model lies on the scanner's side of it and touches it,
+      within the gate, with one of its stable faces on it (within ``SUPPORT_TILT_DEG``);
     - its points lie in the open: at most ``MAX_SUPPORT_HIDDEN`` of them where the posed
       model would hide them (:func:`~iiir.registration.visibility.seen_through`).
 
@@ -392,8 +411,9 @@ def support_share(
     off = np.flatnonzero(residuals >= gate)
     if len(off) < 3:
         return None
+    thickness = gate if thickness is None else min(thickness, gate)
     o3d.utility.random.seed(seed)
-    plane, idx = to_cloud(points[off]).segment_plane(gate, 3, SUPPORT_RANSAC_ITERATIONS)
+    plane, idx = to_cloud(points[off]).segment_plane(thickness, 3, SUPPORT_RANSAC_ITERATIONS)
     plane = np.asarray(plane, dtype=float) / np.linalg.norm(plane[:3])
     view = views_array(viewpoint).mean(axis=0)
     if plane[:3] @ view + plane[3] < 0:
@@ -402,10 +422,13 @@ def support_share(
     height = apply_transform(T, pts) @ plane[:3] + plane[3]
     if not -gate <= height.min() <= gate:
         return None
+    faces = np.array([p.face_normal_in_model for p in model.stable_poses()]) @ T[:3, :3].T
+    if not len(faces) or np.max(-faces @ plane[:3]) < np.cos(np.radians(SUPPORT_TILT_DEG)):
+        return None
     on = points[off[np.asarray(idx, dtype=int)]]
     if np.mean(seen_through(model, T, on, viewpoint, gate)) > MAX_SUPPORT_HIDDEN:
         return None
-    return Support(len(on) / len(points), plane)
+    return Support(len(on) / len(points), plane, thickness, gate)
 
 
 def slides(model: Model, T: np.ndarray, H: np.ndarray, distance_mm: float) -> list[np.ndarray]:
@@ -444,7 +467,6 @@ def decide(
     refined_sigma_mm: float | None = None,
     slide_log_lr: Callable[[], float] = lambda: np.inf,
     sym: Symmetries | None = None,
-    support: Callable[[], Support | None] = lambda: None,
 ) -> tuple[str, str]:
     """The status rules: ``failed``, ``ambiguous`` or ``ok``.
 
@@ -464,9 +486,7 @@ def decide(
     scan as well. ``refined_sigma_mm`` is the
     residual noise of the best refinement of ``own`` (not a rival of it): where it fits and
     ``own`` does not, the reason says that the pose is near the fit, not that the model
-    does not match. ``support`` (asked only when the fitness falls short) finds the scan's
-    points on the table or belt under the part (:func:`support_share`): they are left out of
-    the share that must lie on the model.
+    does not match.
     """
     best = candidates[0]
     own = own or best
@@ -485,14 +505,7 @@ def decide(
             f"scan's noise ({own_noise:.3g} mm): the model does not match the scan"
         )
     need = max(MIN_FITNESS, 1.0 - stats.outlier_fraction - FITNESS_MARGIN)
-    below = support() if own.fitness < need else None
-    if below is not None and own.fitness / (1.0 - below.share) < need:
-        return "failed", (
-            f"only {own.fitness / (1.0 - below.share):.1%} of the scan off its support plane "
-            f"({below.share:.1%} of it) lies on the model (at least {need:.1%} needed: the "
-            f"scan's own outliers are {stats.outlier_fraction:.1%})"
-        )
-    if own.fitness < need and below is None:
+    if own.fitness < need:
         return "failed", (
             f"only {own.fitness:.1%} of the scan lies on the model (at least {need:.1%} needed: "
             f"the scan's own outliers are {stats.outlier_fraction:.1%})"
