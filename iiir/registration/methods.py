@@ -670,6 +670,8 @@ def _support(pr: Problem, result: dict) -> tuple[Support, np.ndarray] | None:
     noise = pr.stats.noise_mm if pr.noise_mm is None else pr.noise_mm
     pts = subsample(pr.scan, 3000)
     for c in result["candidates"][:SUPPORT_CANDIDATES]:
+        if 1.0 - c.fitness < MIN_SUPPORT_SHARE:
+            continue  # too little of the scan off the model at this pose to hold a support
         T = c.model2scanner
         d = pr.model.distance(apply_transform(invert_transform(T), pts))
         support = find_support(pr.model, T, pts, d, gate, pr.viewpoint, pr.seed, 3.0 * noise)
