@@ -547,7 +547,8 @@ def register(
     ----------
     model : the part's model (``load_model`` or ``Model.from_part``), in the scan's units
     scan_points : (N, 3) the scan in its own frame; points exactly at its origin (a depth
-        camera's pixels without a return) are left out
+        camera's pixels without a return) are left out, and so is what a crop left of the
+        table or belt under the part (found and reported as ``support``)
     method : a name of ``METHODS``; default ``prior`` with a belt, else ``general``
     voxel_size : coarse voxel; default 1/40 of the model's size (at least 2 scan spacings)
     seed : seeds every random choice; the same seed gives the same pose

@@ -36,8 +36,9 @@ class RegistrationResult:
     viewpoint: dict[str, Any] = field(default_factory=dict)
     voxel_mm: float = float("nan")
     warnings: list[str] = field(default_factory=list)
-    # the scan's points on the table or belt under the part, when the fitness needed them left
-    # out: {"share": of the scan, "plane": (a, b, c, d) in S}; empty otherwise
+    # the scan's points on the table or belt under the part, when it held them and was
+    # registered again without them: {"share": of the scan, "plane": (a, b, c, d) in S, the
+    # normal toward the scanner}; empty otherwise
     support: dict[str, Any] = field(default_factory=dict)
 
     @property

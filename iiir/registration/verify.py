@@ -87,7 +87,7 @@ FINISH_POINTS = 20000
 #: The scan pins the pose down when the predicted std stays below these shares of the
 #: model's size (translation) and these degrees (rotation).
 MAX_POSE_STD_SHARE, MAX_POSE_STD_DEG = 0.01, 1.0
-#: A support plane (:func:`support_share`) is sought among the points off the model with this
+#: A support plane (:func:`find_support`) is sought among the points off the model with this
 #: many RANSAC iterations (Open3D's ``segment_plane``), and counts only when at most this
 #: share of its points lie where the posed model would hide them.
 SUPPORT_RANSAC_ITERATIONS, MAX_SUPPORT_HIDDEN = 500, 0.05
