@@ -662,17 +662,19 @@ SUPPORT_CANDIDATES = 4
 
 def _support(pr: Problem, result: dict) -> tuple[Support, np.ndarray] | None:
     """The scan's points on the part's support (:func:`~iiir.registration.verify.find_support`)
-    at the first of the result's candidates (``SUPPORT_CANDIDATES`` at most) on which the part
-    rests, when they are at least ``MIN_SUPPORT_SHARE`` of the scan and leave at least 10
-    points: (the support, that pose); else None. Not only at the answer's: a twin that lies
-    upside down, its distinguishing feature against the table, can win on the table's points,
-    and it rests on no face there."""
+    at the first of the result's candidates on which the part rests (``SUPPORT_CANDIDATES``
+    at most, each with at least half the best one's fitness), when they are at least
+    ``MIN_SUPPORT_SHARE`` of the scan and leave at least 10 points: (the support, that pose);
+    else None. Not only at the answer's: a twin that lies upside down, its distinguishing
+    feature against the table, can win on the table's points, and it rests on no face
+    there."""
     gate = 3.0 * result["noise_mm"]
     noise = pr.stats.noise_mm if pr.noise_mm is None else pr.noise_mm
     pts = subsample(pr.scan, 3000)
+    best = max(c.fitness for c in result["candidates"])
     for c in result["candidates"][:SUPPORT_CANDIDATES]:
-        if 1.0 - c.fitness < MIN_SUPPORT_SHARE:
-            continue  # too little of the scan off the model at this pose to hold a support
+        if 1.0 - c.fitness < MIN_SUPPORT_SHARE or c.fitness < 0.5 * best:
+            continue  # too little of the scan off the model, or too little on it
         T = c.model2scanner
         d = pr.model.distance(apply_transform(invert_transform(T), pts))
         support = find_support(pr.model, T, pts, d, gate, pr.viewpoint, pr.seed, 3.0 * noise)

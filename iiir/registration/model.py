@@ -138,7 +138,10 @@ class Model:
     def stable_poses(self):
         if self.part is not None:
             return self.part.stable_poses()
-        return stable_poses(self.points, self.centroid)
+        c = self.cache()
+        if "stable_poses" not in c:
+            c["stable_poses"] = stable_poses(self.points, self.centroid)
+        return c["stable_poses"]
 
     def o3d_cloud(self) -> o3d.geometry.PointCloud:
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.points))

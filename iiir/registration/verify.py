@@ -91,6 +91,10 @@ MAX_POSE_STD_SHARE, MAX_POSE_STD_DEG = 0.01, 1.0
 #: many RANSAC iterations (Open3D's ``segment_plane``), and counts only when at most this
 #: share of its points lie where the posed model would hide them.
 SUPPORT_RANSAC_ITERATIONS, MAX_SUPPORT_HIDDEN = 500, 0.05
+#: The planes among the points off the model are tried in turn, the largest first, up to
+#: this many (a pose slid along the part's face leaves a strip of that face off the model,
+#: larger than what is left of the table).
+SUPPORT_PLANES = 3
 #: A support plane is one the posed part rests on: one of the model's stable faces lies on it
 #: within this tilt (deg; the belt prior's tolerance).
 SUPPORT_TILT_DEG = 3.0
@@ -396,8 +400,8 @@ def find_support(
     (what is left of it after a user's crop), or None.
 
     Among the points beyond the gate from the model, the plane that holds the most (RANSAC,
-    within ``thickness``: three of the scan's own noise stds; the gate when not given) is
-    the part's support when
+    within ``thickness``: three of the scan's own noise stds; the gate when not given), or
+    failing that the next (``SUPPORT_PLANES`` in all), is the part's support when
 
     - the posed part rests on it: the model lies on the scanner's side of it and touches it,
       within the gate, with one of its stable faces on it (within ``SUPPORT_TILT_DEG``);
@@ -409,26 +413,45 @@ def find_support(
     is a model smaller than the part (its faces lie behind the plane of the scan's extra
     surface, or it hides that surface's points)."""
     off = np.flatnonzero(residuals >= gate)
-    if len(off) < 3:
-        return None
     thickness = gate if thickness is None else min(thickness, gate)
-    o3d.utility.random.seed(seed)
-    plane, idx = to_cloud(points[off]).segment_plane(thickness, 3, SUPPORT_RANSAC_ITERATIONS)
-    plane = np.asarray(plane, dtype=float) / np.linalg.norm(plane[:3])
     view = views_array(viewpoint).mean(axis=0)
-    if plane[:3] @ view + plane[3] < 0:
-        plane = -plane
-    pts = model.mesh[0] if model.mesh is not None else model.points
-    height = apply_transform(T, pts) @ plane[:3] + plane[3]
-    if not -gate <= height.min() <= gate:
+    pts = apply_transform(T, model.mesh[0] if model.mesh is not None else model.points)
+    # a plane the posed part rests on touches it at a stable face: unless enough of the points
+    # off the model lie near one of those faces' planes, there is none (no RANSAC)
+    faces = np.array([p.face_normal_in_model for p in model.stable_poses()]).reshape(-1, 3)
+    faces = faces @ T[:3, :3].T
+    if not len(off) or not len(faces):
         return None
-    faces = np.array([p.face_normal_in_model for p in model.stable_poses()]) @ T[:3, :3].T
-    if not len(faces) or np.max(-faces @ plane[:3]) < np.cos(np.radians(SUPPORT_TILT_DEG)):
+    near = np.abs(points[off] @ faces.T - (pts @ faces.T).max(axis=0)) < gate + thickness
+    if near.sum(axis=0).max() < MIN_SUPPORT_SHARE * len(points):
         return None
-    on = points[off[np.asarray(idx, dtype=int)]]
-    if np.mean(seen_through(model, T, on, viewpoint, gate)) > MAX_SUPPORT_HIDDEN:
-        return None
-    return Support(len(on) / len(points), plane, thickness, gate)
+    o3d.utility.random.seed(seed)
+    for _ in range(SUPPORT_PLANES):
+        if len(off) < 3:
+            return None
+        plane, idx = to_cloud(points[off]).segment_plane(thickness, 3, SUPPORT_RANSAC_ITERATIONS)
+        idx = np.asarray(idx, dtype=int)
+        plane = np.asarray(plane, dtype=float) / np.linalg.norm(plane[:3])
+        if plane[:3] @ view + plane[3] < 0:
+            plane = -plane
+        on = points[off[idx]]
+        height = pts @ plane[:3] + plane[3]
+        if (
+            -gate <= height.min() <= gate
+            and _rests_on(model, T, plane)
+            and np.mean(seen_through(model, T, on, viewpoint, gate)) <= MAX_SUPPORT_HIDDEN
+        ):
+            return Support(len(on) / len(points), plane, thickness, gate)
+        off = np.delete(off, idx)  # not the support: the next plane
+    return None
+
+
+def _rests_on(model: Model, T: np.ndarray, plane: np.ndarray) -> bool:
+    """Whether one of the posed model's stable faces lies on the plane, facing into it
+    (within ``SUPPORT_TILT_DEG``)."""
+    faces = np.array([p.face_normal_in_model for p in model.stable_poses()]).reshape(-1, 3)
+    down = -(faces @ T[:3, :3].T) @ plane[:3]
+    return bool(len(down)) and float(down.max()) >= np.cos(np.radians(SUPPORT_TILT_DEG))
 
 
 def slides(model: Model, T: np.ndarray, H: np.ndarray, distance_mm: float) -> list[np.ndarray]:
