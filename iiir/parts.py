@@ -173,6 +173,15 @@ def stable_poses(vertices: np.ndarray, center_of_mass: np.ndarray) -> list[Stabl
     for key, idx in faces.items():
         normal = np.array(key[:3]) / np.linalg.norm(key[:3])
         pts = vertices[np.unique(idx)]
+        # the centre of mass can project inside the face by the margin only within the
+        # face's bounding circle (most facets of a curved hull fail here, at no hull's cost)
+        centre = pts.mean(axis=0)
+        across = (center_of_mass - centre) - ((center_of_mass - centre) @ normal) * normal
+        if (
+            np.linalg.norm(across) + STABILITY_MARGIN_MM
+            > np.linalg.norm(pts - centre, axis=1).max()
+        ):
+            continue
         rot, _ = Rotation.align_vectors([[0.0, 0.0, -1.0]], [normal])
         R = rot.as_matrix()
         pts2 = (pts @ R.T)[:, :2]
