@@ -77,6 +77,7 @@ from .verify import (
     merge,
     pose_distance,
     pose_std,
+    resting_cosine,
     slides,
     surface_information,
     symmetric_distance,
@@ -467,8 +468,9 @@ def rests_on_belt(model: Model, model2scanner: np.ndarray, belt2scanner: np.ndar
     low = float(np.min(apply_transform(model2belt, pts)[:, 2]))
     if abs(low) > BELT_HEIGHT_SHARE * model.scale_mm:
         return False
-    down = model2belt[:3, :3] @ np.array([p.face_normal_in_model for p in model.stable_poses()]).T
-    return bool(np.max(-down[2]) > np.cos(np.radians(BELT_TILT_TOL_DEG)))
+    return resting_cosine(model, model2belt, np.array([0.0, 0.0, 1.0])) > np.cos(
+        np.radians(BELT_TILT_TOL_DEG)
+    )
 
 
 def _check_inputs(model, scan_points, method, voxel_size, belt2scanner, noise_mm):
@@ -649,8 +651,8 @@ def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
     found = _support(pr, result)
     if found is None:
         return {**result, "support": {}}, info
-    support, T = found
-    kept = pr.scan[~support.on(pr.model, T, pr.scan)]
+    support, on = found
+    kept = pr.scan[~on]
     pr = replace(pr, scan=kept, stats=scan_stats(kept, noise_mm=pr.noise_mm))
     result, info = _solve_once(pr, method, sym, view_info)
     return {**result, "support": support.to_dict()}, info
@@ -664,10 +666,10 @@ def _support(pr: Problem, result: dict) -> tuple[Support, np.ndarray] | None:
     """The scan's points on the part's support (:func:`~iiir.registration.verify.find_support`)
     at the first of the result's candidates on which the part rests (``SUPPORT_CANDIDATES``
     at most, each with at least half the best one's fitness), when they are at least
-    ``MIN_SUPPORT_SHARE`` of the scan and leave at least 10 points: (the support, that pose);
-    else None. Not only at the answer's: a twin that lies upside down, its distinguishing
-    feature against the table, can win on the table's points, and it rests on no face
-    there."""
+    ``MIN_SUPPORT_SHARE`` of the scan and leave at least 10 points: (the support, which of the
+    scan's points lie on it); else None. Not only at the answer's: a twin that lies upside
+    down, its distinguishing feature against the table, can win on the table's points, and
+    it rests on no face there."""
     gate = 3.0 * result["noise_mm"]
     noise = pr.stats.noise_mm if pr.noise_mm is None else pr.noise_mm
     pts = subsample(pr.scan, 3000)
@@ -680,9 +682,10 @@ def _support(pr: Problem, result: dict) -> tuple[Support, np.ndarray] | None:
         support = find_support(pr.model, T, pts, d, gate, pr.viewpoint, pr.seed, 3.0 * noise)
         if support is None:
             continue
-        share = float(np.mean(support.on(pr.model, T, pr.scan)))
+        on = support.on(pr.model, T, pr.scan)
+        share = float(np.mean(on))
         if share >= MIN_SUPPORT_SHARE and (1.0 - share) * len(pr.scan) >= 10:
-            return replace(support, share=share), T
+            return replace(support, share=share), on
     return None
 
 

@@ -418,8 +418,7 @@ def find_support(
     pts = apply_transform(T, model.mesh[0] if model.mesh is not None else model.points)
     # a plane the posed part rests on touches it at a stable face: unless enough of the points
     # off the model lie near one of those faces' planes, there is none (no RANSAC)
-    faces = np.array([p.face_normal_in_model for p in model.stable_poses()]).reshape(-1, 3)
-    faces = faces @ T[:3, :3].T
+    faces = _stable_faces(model) @ T[:3, :3].T
     if not len(off) or not len(faces):
         return None
     near = np.abs(points[off] @ faces.T - (pts @ faces.T).max(axis=0)) < gate + thickness
@@ -438,7 +437,7 @@ def find_support(
         height = pts @ plane[:3] + plane[3]
         if (
             -gate <= height.min() <= gate
-            and _rests_on(model, T, plane)
+            and resting_cosine(model, T, plane[:3]) >= np.cos(np.radians(SUPPORT_TILT_DEG))
             and np.mean(seen_through(model, T, on, viewpoint, gate)) <= MAX_SUPPORT_HIDDEN
         ):
             return Support(len(on) / len(points), plane, thickness, gate)
@@ -446,12 +445,17 @@ def find_support(
     return None
 
 
-def _rests_on(model: Model, T: np.ndarray, plane: np.ndarray) -> bool:
-    """Whether one of the posed model's stable faces lies on the plane, facing into it
-    (within ``SUPPORT_TILT_DEG``)."""
-    faces = np.array([p.face_normal_in_model for p in model.stable_poses()]).reshape(-1, 3)
-    down = -(faces @ T[:3, :3].T) @ plane[:3]
-    return bool(len(down)) and float(down.max()) >= np.cos(np.radians(SUPPORT_TILT_DEG))
+def _stable_faces(model: Model) -> np.ndarray:
+    """(K, 3) the outward normals of the model's stable faces, in the model frame."""
+    return np.array([p.face_normal_in_model for p in model.stable_poses()]).reshape(-1, 3)
+
+
+def resting_cosine(model: Model, T: np.ndarray, up: np.ndarray) -> float:
+    """How nearly the model posed at T rests on a stable face on a plane whose unit normal
+    ``up`` points away from it: the largest cosine between a face's outward normal and
+    ``-up`` (1 lying flat; -1 where it has no stable face)."""
+    faces = _stable_faces(model)
+    return float(np.max(-(faces @ T[:3, :3].T) @ up)) if len(faces) else -1.0
 
 
 def slides(model: Model, T: np.ndarray, H: np.ndarray, distance_mm: float) -> list[np.ndarray]:
