@@ -26,6 +26,7 @@ from iiir.registration import (
     scan_stats,
     verify,
 )
+from iiir.registration.model import outward_triangles, wound_alike
 from iiir.registration.scanstats import (
     FROM_GRID,
     MIN_GRID_ORDER,
@@ -527,6 +528,24 @@ def test_a_cad_file_wound_inside_out_or_mixed_registers_as_the_part(tmp_path, wi
         e = pose_errors(res.model2scanner, ls.truth, model, ls.target, model_symmetries(model))
         assert res.status == "ok", res.reason
         assert e["rotation_deg"] < 2.0 and e["translation_mm"] < 2.0, e
+
+
+def test_a_mesh_wound_alike_is_told_from_one_that_is_not():
+    """A closed mesh wound alike runs through each edge once each way; one triangle turned,
+    or a third triangle on an edge, breaks that. Wound alike, the triangles are left as
+    they are (Open3D's orientation would change nothing); else Open3D winds them alike."""
+    tet = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    assert wound_alike(tet) and wound_alike(tet[:, ::-1])
+    turned = tet.copy()
+    turned[1] = turned[1, ::-1]
+    assert not wound_alike(turned)
+    assert not wound_alike(np.vstack([tet, [[0, 1, 2]]]))  # an edge of three triangles
+    assert np.array_equal(outward_triangles(V, tet[:, ::-1]), tet)  # turned outward whole
+    fixed = outward_triangles(V, turned)
+    assert wound_alike(fixed)
+    a, b, c = (V[fixed[:, i]] for i in range(3))
+    assert np.einsum("ij,ij->", a, np.cross(b, c)) / 6 == pytest.approx(1 / 6)
 
 
 def test_a_wrong_model_that_explains_the_scan_is_told_apart_by_the_belt_alone(models):

@@ -153,15 +153,29 @@ class Model:
 def outward_triangles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """The triangles wound alike (Open3D's ``orient_triangles``, where the mesh is
     orientable) and outward (the enclosed volume positive): CAD exports often mix windings or
-    turn a whole part inside out, and the face normals decide what a viewer sees."""
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F))
-    if mesh.is_orientable():
-        mesh.orient_triangles()
-        F = np.asarray(mesh.triangles).copy()
+    turn a whole part inside out, and the face normals decide what a viewer sees. A mesh
+    already wound alike (:func:`wound_alike`) is left as it is: Open3D's orientation takes
+    1.5 s on a CAD export of 140,000 triangles and would change nothing."""
+    if not wound_alike(F):
+        mesh = o3d.geometry.TriangleMesh(
+            o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F)
+        )
+        if mesh.is_orientable():
+            mesh.orient_triangles()
+            F = np.asarray(mesh.triangles).copy()
     a, b, c = (V[F[:, i]] for i in range(3))
     if np.einsum("ij,ij->", a, np.cross(b, c)) < 0:  # six times the enclosed volume
         F = F[:, ::-1].copy()
     return F
+
+
+def wound_alike(F: np.ndarray) -> bool:
+    """Whether every edge is run through in each direction by one triangle at most: two
+    triangles that share an edge then run through it in opposite directions, which is what
+    winding alike means (and an edge of three or more triangles fails)."""
+    E = np.asarray(F, dtype=np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    key = np.sort(E[:, 0] * (int(E.max(initial=0)) + 1) + E[:, 1])
+    return not bool(np.any(key[1:] == key[:-1]))
 
 
 def voxel_indices(points: np.ndarray, voxel: float) -> np.ndarray:

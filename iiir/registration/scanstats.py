@@ -16,11 +16,12 @@ Registration decides from these, not from constants of one scanner:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from ..frames import perpendicular
 from .model import cell_keys
@@ -130,6 +131,15 @@ def _thinning(radius: float, spacing: float) -> int:
 NOISE_QUANTILE = 0.3
 
 
+@functools.cache
+def _chi_quantile_share(dof: int) -> float:
+    """Where the ``NOISE_QUANTILE`` quantile of a std estimated with ``dof`` degrees of
+    freedom lies, as a share of the true std: the root of the chi-square quantile over dof
+    (SciPy's special functions; importing scipy.stats would add half a second to every
+    command)."""
+    return float(np.sqrt(chdtri(dof, 1.0 - NOISE_QUANTILE) / dof))
+
+
 def _plane_scatter(pts, tree, q, step, k=40):
     """(noise, off): the median std of each query point's neighbours about a surface fitted to
     them, and each query point's own distance to that surface. The neighbours are the 60
@@ -171,7 +181,7 @@ def _plane_scatter(pts, tree, q, step, k=40):
         dof = max(k - 3, 1)
         std = np.sqrt(np.maximum(np.linalg.eigvalsh(C)[:, 0], 0) * k / dof)
         off = np.abs(own[:, 0])
-    scale = np.sqrt(chi2.ppf(NOISE_QUANTILE, dof) / dof)
+    scale = _chi_quantile_share(dof)
     return float(np.quantile(std, NOISE_QUANTILE) / scale), off
 
 
