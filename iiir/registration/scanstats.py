@@ -140,6 +140,17 @@ def _chi_quantile_share(dof: int) -> float:
     return float(np.sqrt(chdtri(dof, 1.0 - NOISE_QUANTILE) / dof))
 
 
+def _quadric_terms(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The quadric's terms (1, u, v, u^2, uv, v^2) of plane coordinates, along a last axis."""
+    A = np.empty((*u.shape, 6))
+    A[..., 0] = 1.0
+    A[..., 1], A[..., 2] = u, v
+    np.multiply(u, u, out=A[..., 3])
+    np.multiply(u, v, out=A[..., 4])
+    np.multiply(v, v, out=A[..., 5])
+    return A
+
+
 def _plane_scatter(pts, tree, q, step, k=40):
     """(noise, off): the median std of each query point's neighbours about a surface fitted to
     them, and each query point's own distance to that surface. The neighbours are the 60
@@ -168,14 +179,14 @@ def _plane_scatter(pts, tree, q, step, k=40):
         # same share of it in any units
         radius = np.sqrt(np.mean(local[..., 1:] ** 2, axis=(1, 2)) * 2)[:, None] + 1e-300
         w, v, u = local[..., 0], local[..., 1] / radius, local[..., 2] / radius
-        A = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1)
+        A = _quadric_terms(u, v)
         At = np.swapaxes(A, 1, 2)
         coef = np.linalg.solve(At @ A + 1e-9 * np.eye(6), At @ w[..., None])[..., 0]
         res = w - (A @ coef[..., None])[..., 0]
         dof = k - 6
         std = np.sqrt(np.sum(res**2, axis=1) / dof)
         uo, vo = own[:, 2] / radius[:, 0], own[:, 1] / radius[:, 0]
-        Ao = np.stack([np.ones_like(uo), uo, vo, uo * uo, uo * vo, vo * vo], axis=-1)
+        Ao = _quadric_terms(uo, vo)
         off = np.abs(own[:, 0] - np.einsum("ni,ni->n", Ao, coef))
     else:
         dof = max(k - 3, 1)
