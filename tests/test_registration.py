@@ -167,6 +167,32 @@ def test_symmetries_of_known_shapes():
     assert not model_symmetries(Model.from_part(load_part("bracket"))).any
 
 
+def test_a_models_symmetries_are_the_same_in_every_process():
+    """Open3D's ICP refines each turn with sums over threads in an order that varies: the
+    box's refined turns differed in their last digits in each of 10 processes, and with them
+    the canonical pose of one of its scans in 1 of 8. Settled, two processes agree bit for bit
+    (a hexagonal prism off the frame's axes: its turns are all refined)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import hashlib, numpy as np, open3d as o3d\n"
+        "from scipy.spatial.transform import Rotation\n"
+        "from iiir.registration import Model, model_symmetries\n"
+        "m = o3d.geometry.TriangleMesh.create_cylinder(radius=30, height=80, resolution=6)\n"
+        "R = Rotation.from_euler('xyz', [0.3, 0.5, 0.2]).as_matrix()\n"
+        "V = np.asarray(m.vertices) @ R.T + [10.0, 20.0, 5.0]\n"
+        "s = model_symmetries(Model.from_mesh('m', V, np.asarray(m.triangles), 1.0))\n"
+        "print(len(s.turns), hashlib.sha1(np.stack(s.turns).tobytes()).hexdigest())\n"
+    )
+    out = [
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        for _ in range(2)
+    ]
+    assert out[0].stdout.split()[0] == "11"
+    assert out[0].stdout == out[1].stdout
+
+
 @pytest.mark.parametrize(
     "name, seed, method",
     [("panel", 120, "prior"), ("panel", 127, "prior"), ("notched_block", 3, "general")],

@@ -124,9 +124,28 @@ def _fit(model: Model, T: np.ndarray, pts: np.ndarray, target) -> tuple[np.ndarr
         reg.TransformationEstimationPointToPlane(),
         reg.ICPConvergenceCriteria(1e-9, 1e-9, 30),
     )
-    T = np.asarray(res.transformation).copy()
+    T = _settled(np.asarray(res.transformation), model.scale_mm)
     d = model.distance(pts @ T[:3, :3].T + T[:3, 3])
     return T, float(np.percentile(d, 99.5))
+
+
+#: A refined self-map is rounded to this share of the model's size (its rotation matrix's
+#: entries to as many units).
+SETTLE_SHARE = 1e-9
+
+
+def _settled(T: np.ndarray, scale: float) -> np.ndarray:
+    """The self-map with its rotation's entries and its translation rounded to
+    ``SETTLE_SHARE`` (of the model's size), the rotation then made orthonormal again (the
+    nearest rotation, by SVD): Open3D's ICP adds up its sums over threads in an order that
+    varies, so the same model's refined turns differed in their last digits from one process
+    to the next, and with them the canonical pose. Rounded, they agree (far below anything
+    a symmetry's tolerance or a pose's accuracy can see). The entries, not a rotation vector:
+    a half turn's rotation vector flips its sign with the last digits."""
+    U, _, Vt = np.linalg.svd(np.round(T[:3, :3] / SETTLE_SHARE) * SETTLE_SHARE)
+    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    t = np.round(T[:3, 3] / (SETTLE_SHARE * scale)) * (SETTLE_SHARE * scale)
+    return make_transform(R, t)
 
 
 def _error(model: Model, T: np.ndarray, pts: np.ndarray) -> float:
