@@ -170,8 +170,8 @@ def test_symmetries_of_known_shapes():
 def test_a_models_symmetries_are_the_same_in_every_process():
     """Open3D's ICP refines each turn with sums over threads in an order that varies: the
     box's refined turns differed in their last digits in each of 10 processes, and with them
-    the canonical pose of one of its scans in 1 of 8. Settled, two processes agree bit for bit
-    (a hexagonal prism off the frame's axes: its turns are all refined)."""
+    the canonical pose of one of its scans in 1 of 8 (one-off). Settled, two processes agree
+    bit for bit (a hexagonal prism off the frame's axes: its turns are all refined)."""
     import subprocess
     import sys
 

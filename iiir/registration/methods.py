@@ -60,7 +60,6 @@ from .steps import (
     measured,
     paper_pipeline,
     refine_icp,
-    subsample,
 )
 from .surface import LOOSE_SHARE, refine_surface
 from .symmetry import Symmetries, canonical, model_symmetries
@@ -647,14 +646,14 @@ def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
     more part of the part than the scan's outliers, but they are not alike for every pose:
     they pull the refinements, and a twin whose surface passes near them wins on them. The
     result's ``support`` gives their share of the scan and their plane."""
-    result, info = _solve_once(pr, method, sym, view_info)
-    found = _support(pr, result)
+    result, info, scorer = _solve_once(pr, method, sym, view_info)
+    found = _support(pr, result, scorer)
     if found is None:
         return {**result, "support": {}}, info
     support, on = found
     kept = pr.scan[~on]
     pr = replace(pr, scan=kept, stats=scan_stats(kept, noise_mm=pr.noise_mm))
-    result, info = _solve_once(pr, method, sym, view_info)
+    result, info, _ = _solve_once(pr, method, sym, view_info)
     return {**result, "support": support.to_dict()}, info
 
 
@@ -662,24 +661,25 @@ def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
 SUPPORT_CANDIDATES = 4
 
 
-def _support(pr: Problem, result: dict) -> tuple[Support, np.ndarray] | None:
+def _support(pr: Problem, result: dict, scorer: Scorer) -> tuple[Support, np.ndarray] | None:
     """The scan's points on the part's support (:func:`~iiir.registration.verify.find_support`)
     at the first of the result's candidates on which the part rests (``SUPPORT_CANDIDATES``
     at most, each with at least half the best one's fitness), when they are at least
     ``MIN_SUPPORT_SHARE`` of the scan and leave at least 10 points: (the support, which of the
     scan's points lie on it); else None. Not only at the answer's: a twin that lies upside
     down, its distinguishing feature against the table, can win on the table's points, and
-    it rests on no face there."""
+    it rests on no face there. The points off the model are sought among the scorer's, at
+    the residuals it has for the candidates."""
     gate = 3.0 * result["noise_mm"]
     noise = pr.stats.noise_mm if pr.noise_mm is None else pr.noise_mm
-    pts = subsample(pr.scan, 3000)
     best = max(c.fitness for c in result["candidates"])
     for c in result["candidates"][:SUPPORT_CANDIDATES]:
         if 1.0 - c.fitness < MIN_SUPPORT_SHARE or c.fitness < 0.5 * best:
             continue  # too little of the scan off the model, or too little on it
-        T = c.model2scanner
-        d = pr.model.distance(apply_transform(invert_transform(T), pts))
-        support = find_support(pr.model, T, pts, d, gate, pr.viewpoint, pr.seed, 3.0 * noise)
+        T, pts = c.model2scanner, scorer.points
+        support = find_support(
+            pr.model, T, pts, scorer.residuals(T), gate, pr.viewpoint, pr.seed, 3.0 * noise
+        )
         if support is None:
             continue
         on = support.on(pr.model, T, pr.scan)
@@ -690,7 +690,8 @@ def _support(pr: Problem, result: dict) -> tuple[Support, np.ndarray] | None:
 
 
 def _solve_once(pr: Problem, method: str, sym: Symmetries, view_info: dict):
-    """Propose, settle and grade with one viewpoint: (the result's fields, the viewpoint).
+    """Propose, settle and grade with one viewpoint: (the result's fields, the viewpoint, the
+    scorer that graded them).
 
     With the viewpoint estimated, the side of the scan it lies on is a guess: the other
     side's hypotheses are settled too (from their side) when the best of them comes within
@@ -701,7 +702,7 @@ def _solve_once(pr: Problem, method: str, sym: Symmetries, view_info: dict):
     proposal = METHODS[method].propose(pr)
     if proposal.viewpoint is None:
         cands, sigma, scorer = settle(pr, proposal)
-        return _grade(pr, method, cands, sigma, sym, proposal.own, scorer), view_info
+        return _grade(pr, method, cands, sigma, sym, proposal.own, scorer), view_info, scorer
     sides = [replace(proposal, other_side=None)]
     if proposal.other_side is not None and _comes_close(pr, proposal):
         view, hyps = proposal.other_side
@@ -722,7 +723,7 @@ def _solve_once(pr: Problem, method: str, sym: Symmetries, view_info: dict):
         "points": chosen.viewpoint,
         "source": view_info["source"] + ", on the side the model fits best",
     }
-    return _grade(pr, method, cands, sigma, sym, proposal.own, scorer), view_info
+    return _grade(pr, method, cands, sigma, sym, proposal.own, scorer), view_info, scorer
 
 
 def _comes_close(pr: Problem, proposal: Proposal) -> bool:

@@ -154,8 +154,8 @@ def outward_triangles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """The triangles wound alike (Open3D's ``orient_triangles``, where the mesh is
     orientable) and outward (the enclosed volume positive): CAD exports often mix windings or
     turn a whole part inside out, and the face normals decide what a viewer sees. A mesh
-    already wound alike (:func:`wound_alike`) is left as it is: Open3D's orientation takes
-    1.5 s on a CAD export of 140,000 triangles and would change nothing."""
+    already wound alike (:func:`wound_alike`) is left as it is: Open3D's orientation would
+    change nothing (and took 1.5 s on a CAD export of 140,000 triangles; one-off)."""
     if not wound_alike(F):
         mesh = o3d.geometry.TriangleMesh(
             o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F)

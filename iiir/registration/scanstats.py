@@ -136,7 +136,7 @@ def _chi_quantile_share(dof: int) -> float:
     """Where the ``NOISE_QUANTILE`` quantile of a std estimated with ``dof`` degrees of
     freedom lies, as a share of the true std: the root of the chi-square quantile over dof
     (SciPy's special functions: importing scipy.stats took 0.6 s of each ``iiir register``
-    run)."""
+    run; one-off)."""
     return float(np.sqrt(chdtri(dof, 1.0 - NOISE_QUANTILE) / dof))
 
 
