@@ -965,6 +965,27 @@ def test_the_table_left_in_a_scan_is_the_parts_support_not_a_misfit(models):
     assert register(model, clean.points_in_scanner).support == {}
 
 
+def test_the_support_plane_is_found_again_the_same_and_within_its_noise():
+    """A tilted plane of 1,500 points with 1 mm noise among 1,000 points of clutter: the plane
+    comes back within the noise's bound (its normal's std over 1,500 points of a 100 mm patch
+    is about 1e-3 rad; five of it allowed) with its points, and the same generator seed gives
+    the same plane bit for bit."""
+    rng = np.random.default_rng(4)
+    n = np.array([0.2, -0.3, 1.0]) / np.linalg.norm([0.2, -0.3, 1.0])
+    u = perpendicular(n)
+    uv = rng.uniform(-50, 50, (1500, 2))
+    on = uv[:, :1] * u + uv[:, 1:] * np.cross(n, u) + rng.normal(0, 1.0, (1500, 1)) * n
+    on += 7.0 * n
+    pts = np.vstack([on, rng.uniform(-60, 60, (1000, 3))])
+    plane, idx = verify.ransac_plane(pts, 3.0, 500, np.random.default_rng(1))
+    again, idx2 = verify.ransac_plane(pts, 3.0, 500, np.random.default_rng(1))
+    assert np.array_equal(plane, again) and np.array_equal(idx, idx2)
+    sign = np.sign(plane[:3] @ n)
+    assert np.degrees(np.arccos(min(1.0, sign * plane[:3] @ n))) < np.degrees(5e-3)
+    assert abs(sign * plane[3] + 7.0) < 0.5
+    assert np.mean(idx < 1500) > 0.9 and np.count_nonzero(idx < 1500) > 0.98 * 1500
+
+
 def test_a_support_is_under_the_part_touching_it_and_in_the_open(models):
     """What is not a support: the table under a part floating above it; a face of the part
     itself, left off the model by a pose slid along it (the part lies behind its own faces);

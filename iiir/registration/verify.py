@@ -30,13 +30,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import open3d as o3d
 from scipy.spatial import cKDTree
 
 from ..frames import apply_transform, invert_transform, rotation_angle
 from .model import Model, cell_keys
 from .scanstats import ScanStats
-from .steps import subsample, to_cloud, views_array
+from .steps import subsample, views_array
 from .surface import SurfaceObjective, apply_step, pose_directions
 from .symmetry import Symmetries
 from .visibility import inside, seen_through, visible_samples
@@ -88,7 +87,7 @@ FINISH_POINTS = 20000
 #: model's size (translation) and these degrees (rotation).
 MAX_POSE_STD_SHARE, MAX_POSE_STD_DEG = 0.01, 1.0
 #: A support plane (:func:`find_support`) is sought among the points off the model with this
-#: many RANSAC iterations (Open3D's ``segment_plane``), and counts only when at most this
+#: many RANSAC iterations (:func:`ransac_plane`), and counts only when at most this
 #: share of its points lie where the posed model would hide them.
 SUPPORT_RANSAC_ITERATIONS, MAX_SUPPORT_HIDDEN = 500, 0.05
 #: The planes among the points off the model are tried in turn, the largest first, up to
@@ -424,13 +423,11 @@ def find_support(
     near = np.abs(points[off] @ faces.T - (pts @ faces.T).max(axis=0)) < gate + thickness
     if near.sum(axis=0).max() < MIN_SUPPORT_SHARE * len(points):
         return None
-    o3d.utility.random.seed(seed)
+    rng = np.random.default_rng(seed)
     for _ in range(SUPPORT_PLANES):
         if len(off) < 3:
             return None
-        plane, idx = to_cloud(points[off]).segment_plane(thickness, 3, SUPPORT_RANSAC_ITERATIONS)
-        idx = np.asarray(idx, dtype=int)
-        plane = np.asarray(plane, dtype=float) / np.linalg.norm(plane[:3])
+        plane, idx = ransac_plane(points[off], thickness, SUPPORT_RANSAC_ITERATIONS, rng)
         if plane[:3] @ view + plane[3] < 0:
             plane = -plane
         on = points[off[idx]]
@@ -443,6 +440,32 @@ def find_support(
             return Support(len(on) / len(points), plane, thickness, gate)
         off = np.delete(off, idx)  # not the support: the next plane
     return None
+
+
+def ransac_plane(
+    points: np.ndarray, thickness: float, iterations: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """The plane that holds the most points within ``thickness`` among ``iterations`` planes
+    through three points drawn by ``rng`` (the first of equals), refitted by least squares to
+    those points: ((a, b, c, d) with a unit normal, the indices of the points within
+    ``thickness`` of it). The same generator gives the same plane in every process; Open3D's
+    ``segment_plane`` draws over threads, and on the same points and seed its plane differed
+    between processes (one-off)."""
+    tri = points[rng.integers(len(points), size=(iterations, 3))]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(normal, axis=1)
+    good = length > 0
+    if not good.any():
+        return np.array([0.0, 0.0, 1.0, -float(points[0, 2])]), np.arange(len(points))
+    normal = normal[good] / length[good, None]
+    d = -np.einsum("ij,ij->i", normal, tri[good, 0])
+    held = np.count_nonzero(np.abs(points @ normal.T + d) < thickness, axis=0)
+    k = int(np.argmax(held))
+    inl = points[np.abs(points @ normal[k] + d[k]) < thickness]
+    centre = inl.mean(axis=0)
+    n = np.linalg.svd(inl - centre, full_matrices=False)[2][-1] if len(inl) >= 3 else normal[k]
+    plane = np.append(n, -n @ centre)
+    return plane, np.flatnonzero(np.abs(points @ plane[:3] + plane[3]) < thickness)
 
 
 def _stable_faces(model: Model) -> np.ndarray:
