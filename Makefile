@@ -10,10 +10,16 @@ setup:
 figures: setup
 	$(PY) -m iiir.report
 
-## Unit and CLI tests, then every notebook through nbmake in fast mode.
+## Unit and CLI tests and, beside them on the other core, every notebook through nbmake in
+## fast mode (its figures go to build/figures-nbmake/, its report to build/nbmake.log).
 test: setup
-	$(PY) -m pytest tests
-	IIIR_FAST=1 $(PY) -m pytest --nbmake notebooks
+	@mkdir -p build; rm -f build/nbmake.log
+	@IIIR_FAST=1 IIIR_FIGURES_DIR=build/figures-nbmake $(PY) -m pytest --nbmake notebooks \
+	    -p no:cacheprovider > build/nbmake.log 2>&1 & nb=$$!; \
+	$(PY) -m pytest tests; unit=$$?; \
+	wait $$nb; notebooks=$$?; \
+	echo "== every notebook through nbmake, fast mode (build/nbmake.log)"; cat build/nbmake.log; \
+	test $$unit -eq 0 && test $$notebooks -eq 0
 
 lint: setup
 	.venv/bin/ruff check .
