@@ -93,6 +93,17 @@ def write_summary(folder: Path | None = None) -> Path:
     return atomic_write(folder / "SUMMARY.md", "".join(parts))
 
 
+def remove_stale(folder: Path, since: float) -> list[Path]:
+    """Remove the files of ``folder`` (not its subfolders) last written before ``since`` (a
+    ``time.time()``): after a run of every notebook, those are outputs no notebook writes any
+    more (a figure renamed or dropped), and the folder would otherwise go on showing them as
+    current. Returns the removed paths, sorted."""
+    stale = sorted(p for p in Path(folder).iterdir() if p.is_file() and p.stat().st_mtime < since)
+    for p in stale:
+        p.unlink()
+    return stale
+
+
 def run_notebook(path: Path, timeout: int = 3600) -> float:
     """Execute one notebook headless in its folder; keep the executed copy in build/."""
     import nbformat
@@ -132,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     for key, value in MALLOC_TUNING.items():
         os.environ.setdefault(key, value)
     paths = [Path(p) for p in args.notebooks] or sorted(NOTEBOOKS_DIR.glob("[0-9]*.ipynb"))
+    # a file system may keep whole seconds: anything written in this run is newer than this
+    since = time.time() - 2.0
     with shared_cluster():  # one Dask cluster for every notebook's studies
         for path in paths:
             print(f"running {path.name} ...", flush=True)
@@ -139,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  done in {seconds:.1f} s", flush=True)
     summary = write_summary()
     print(f"wrote {summary}")
+    if not args.notebooks:  # every notebook ran: what none of them wrote is stale
+        for p in remove_stale(summary.parent, since):
+            print(f"removed {p.name}: no notebook writes it any more")
     return 0
 
 

@@ -81,3 +81,38 @@ def test_ruff_is_clean():
     for args in (["check", "."], ["format", "--check", "."]):
         proc = subprocess.run([ruff, *args], cwd=REPO_ROOT, capture_output=True, text=True)
         assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_a_full_run_removes_the_outputs_no_notebook_writes_any_more(tmp_path):
+    """What a run wrote stays; a file last written before it, and only such a file, goes."""
+    import os
+    import time
+
+    from iiir.report import remove_stale
+
+    old, new = tmp_path / "02_bunny.md", tmp_path / "02_fig7a_parts.png"
+    (tmp_path / "keep").mkdir()
+    old.write_text("stale")
+    os.utime(old, (time.time() - 3600, time.time() - 3600))
+    since = time.time() - 2.0
+    new.write_text("fresh")
+    assert remove_stale(tmp_path, since) == [old]
+    assert not old.exists() and new.read_text() == "fresh" and (tmp_path / "keep").is_dir()
+    assert remove_stale(tmp_path, since) == []
+
+
+def test_every_committed_figure_is_one_a_notebook_writes():
+    """figures/ holds what the notebooks write and nothing older: each file's name, less its
+    suffix, is named in a notebook or in the package (a literal, or an f-string's fixed
+    start), or is a notebook's record, or SUMMARY.md."""
+    sources = [*NOTEBOOKS, *sorted((REPO_ROOT / "iiir").glob("*.py"))]
+    code = "\n".join(p.read_text() for p in sources)
+    names = set(re.findall(r'"(\d\d_[a-z0-9_]+)', code))
+    starts = set(re.findall(r'f\\?"(\d\d_[a-z0-9_]+)\{', code))  # escaped in a notebook's JSON
+    for path in sorted((REPO_ROOT / "figures").iterdir()):
+        stem = path.name.split(".")[0]
+        if path.name == "SUMMARY.md" or stem.endswith("_summary"):
+            continue
+        assert stem in names or any(stem.startswith(s) for s in starts), (
+            f"figures/{path.name} is written by no notebook"
+        )
