@@ -200,6 +200,22 @@ def model_views(model: Model, spacing: float) -> list[View]:
     return cache[key]
 
 
+def view_samples(model: Model, spacing: float, seed: int) -> np.ndarray:
+    """(V, ``SWEEP_MODEL_POINTS``, 3): each of :func:`model_views`' views' samples drawn at
+    random, view k's with seed + k (cached on the model: every scan of a sweep draws the same;
+    drawn afresh, they took a twentieth of a registration of the real bunny; one-off)."""
+    cache = model.cache()
+    key = ("view samples", round(spacing, 9), seed)
+    if key not in cache:
+        views = model_views(model, spacing)
+        M = np.stack(
+            [_take(v.samples, SWEEP_MODEL_POINTS, seed + k, True) for k, v in enumerate(views)]
+        )
+        M.setflags(write=False)
+        cache[key] = M
+    return cache[key]
+
+
 def _turns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(n, 3, 3): the smallest rotations taking the unit vectors a (n, 3) onto the unit vector
     b (Rodrigues); a half turn about an axis normal to a where a is opposite b."""
@@ -255,9 +271,7 @@ def sweep_views(
     # every (view, roll) at once: rotations (V, R, 3, 3), translations, the views' samples
     R = np.einsum("rij,vjk->vrik", rolls, _turns(np.stack([v.direction for v in views]), view_axis))
     t = c_s - np.einsum("vrij,vj->vri", R, np.stack([v.centre for v in views]))
-    M = np.stack(
-        [_take(v.samples, SWEEP_MODEL_POINTS, seed + k, True) for k, v in enumerate(views)]
-    )
+    M = view_samples(model, voxel, seed)
     M = np.broadcast_to(M[:, None], (len(views), N_ROLLS, *M.shape[1:]))
     R, t, M = R.reshape(-1, 3, 3), t.reshape(-1, 3), M.reshape(-1, *M.shape[2:])
     # a screen on a few of the points first; the best share is scored on all of them
@@ -399,9 +413,7 @@ def global_hypotheses(
         # with the visible samples of the view nearest each hypothesis's
         view_in_model = np.einsum("kji,kj->ki", R, A[which])
         nearest_view = np.argmax(view_in_model @ dirs.T, axis=1)
-        M = np.stack(
-            [_take(views[i].samples, SWEEP_MODEL_POINTS, seed + i, True) for i in nearest_view]
-        )
+        M = view_samples(model, voxel, seed)[nearest_view]
         return _two_way_cost(R, t, S, M, mgrid, sgrid, 2.0 * voxel)
 
     cost = rescore(R, t, which)
@@ -409,6 +421,39 @@ def global_hypotheses(
     poses = [make_transform(R[i], t[i]) for i in order]
     chosen = distinct(model, poses, voxel, keep)
     return [poses[i] for i in chosen], [int(which[order[i]]) for i in chosen]
+
+
+def _belt_sweep(model: Model, voxel: float, yaw_step_deg: float, seed: int):
+    """What the belt prior's sweep takes from the model alone (cached on the model): for every
+    stable face and yaw, the rotation in the belt frame (K, 3, 3), the middle of the surface
+    seen from above (K, 2), the height of the model's origin (K,), and the samples it is scored
+    on (K, ``SWEEP_MODEL_POINTS``, 3). Worked out afresh for each scan, they took a tenth of a
+    twin scan's belt-prior registration (one-off)."""
+    cache = model.cache()
+    key = ("belt sweep", round(voxel, 9), float(yaw_step_deg), seed)
+    if key in cache:
+        return cache[key]
+    samples, normals = model.coverage_samples(voxel)
+    yaw = np.arange(0.0, 360.0, yaw_step_deg)[:, None]
+    yaws = Rotation.from_euler("z", yaw, degrees=True).as_matrix()
+    Rb, seen, z, M = [], [], [], []
+    for pose in model.stable_poses():
+        # what faces up does not change with the yaw: the model's samples seen from above
+        rest = pose.model2rest[:3, :3]
+        facing = (normals @ rest.T)[:, 2] > 0.17
+        up = samples[facing] @ rest.T
+        Rb.append(yaws @ rest)
+        # the middle of what is seen from above at each yaw
+        mid = np.median(up[None] @ np.swapaxes(yaws, 1, 2), axis=1)[:, :2] if len(up) else 0.0
+        seen.append(np.broadcast_to(mid, (len(yaws), 2)))
+        z.append(np.full(len(yaws), pose.model2rest[2, 3]))
+        vis = samples[facing] if facing.sum() >= 5 else samples
+        M += [_take(vis, SWEEP_MODEL_POINTS, seed + len(M) + k, True) for k in range(len(yaws))]
+    out = (np.concatenate(Rb), np.concatenate(seen), np.concatenate(z), np.stack(M))
+    for a in out:
+        a.setflags(write=False)
+    cache[key] = out
+    return out
 
 
 def belt_hypotheses(
@@ -428,31 +473,15 @@ def belt_hypotheses(
     best aligned together in x, y and yaw only (:func:`align_batch`).
     """
     b2s = belt2scanner
-    s2b = invert_transform(b2s)
-    scan_in_belt = apply_transform(s2b, scan)
+    scan_in_belt = apply_transform(invert_transform(b2s), scan)
     centre = np.median(scan_in_belt[:, :2], axis=0)
-    samples, normals = model.coverage_samples(voxel)
-    yaw = np.arange(0.0, 360.0, yaw_step_deg)[:, None]
-    yaws = Rotation.from_euler("z", yaw, degrees=True).as_matrix()
-    Ts, M = [], []
-    for pose in model.stable_poses():
-        # what faces up does not change with the yaw: the model's samples seen from above
-        rest = pose.model2rest[:3, :3]
-        facing = (normals @ rest.T)[:, 2] > 0.17
-        up = samples[facing] @ rest.T
-        Rb = yaws @ rest
-        # the middle of what is seen from above at each yaw, put over the scan's middle
-        seen = np.median(up[None] @ np.swapaxes(yaws, 1, 2), axis=1)[:, :2] if len(up) else 0.0
-        model2belt = np.tile(np.eye(4), (len(yaws), 1, 1))
-        model2belt[:, :3, :3] = Rb
-        model2belt[:, :2, 3] = centre - seen
-        model2belt[:, 2, 3] = pose.model2rest[2, 3]
-        Ts.append(b2s @ model2belt)
-        vis = samples[facing] if facing.sum() >= 5 else samples
-        M += [_take(vis, SWEEP_MODEL_POINTS, seed + len(M) + k, True) for k in range(len(yaws))]
-    T = np.concatenate(Ts)
+    Rb, seen, z, M = _belt_sweep(model, voxel, yaw_step_deg, seed)
+    model2belt = np.tile(np.eye(4), (len(Rb), 1, 1))
+    model2belt[:, :3, :3] = Rb
+    model2belt[:, :2, 3] = centre - seen  # the middle of what is seen over the scan's middle
+    model2belt[:, 2, 3] = z
+    T = b2s @ model2belt
     R, t = T[:, :3, :3], T[:, :3, 3]
-    M = np.stack(M)
     mgrid = model_grid(model, voxel)
     sgrid = DistanceGrid.of_points(scan, 0.75 * voxel, 4.0 * voxel)
     S = _take(scan, 2 * SWEEP_SCAN_POINTS, seed)
