@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 from scipy.special import chdtri
 
 from ..frames import perpendicular
-from .model import cell_keys
+from .model import cell_keys, scan_tree
 from .search import fibonacci_sphere
 
 #: Neighbours of the local plane fits.
@@ -63,7 +63,7 @@ def scan_spacing(points: np.ndarray, max_points: int = 1000) -> float:
     """Median distance from a point to its nearest neighbour."""
     pts = np.asarray(points, dtype=float)
     q = pts[_subsample(pts, max_points)]
-    return float(np.median(cKDTree(pts).query(q, k=2)[0][:, 1]))
+    return float(np.median(scan_tree(pts).query(q, k=2)[0][:, 1]))
 
 
 def scan_stats(
@@ -84,7 +84,7 @@ def scan_stats(
     scanner's ``noise_mm`` known, it is not estimated.
     """
     pts = np.asarray(points, dtype=float)
-    tree = cKDTree(pts)
+    tree = scan_tree(pts)
     q = pts[_subsample(pts, max_points)]
     dist, _ = tree.query(q, k=min(K_LOCAL, len(pts) - 1) + 1)
     spacing = float(np.median(dist[:, 1]))
@@ -159,7 +159,7 @@ def _plane_scatter(pts, tree, q, step, k=40):
     curvature is not taken for noise; its residuals keep k - 6 degrees of freedom."""
     if step > 1:
         sub = pts[::step]
-        sub_tree = cKDTree(sub)
+        sub_tree = scan_tree(sub)
     else:
         sub, sub_tree = pts, tree
     k = min(k, len(sub) - 1)

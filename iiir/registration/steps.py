@@ -12,7 +12,7 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from ..frames import invert_transform
-from .model import Model, cell_keys
+from .model import Model, cell_keys, scan_tree
 
 reg = o3d.pipelines.registration
 
@@ -77,7 +77,7 @@ def clean_scan(points: np.ndarray, voxel_size: float) -> np.ndarray:
     keep = counts[inverse.ravel()] >= 7  # the point itself and six more
     rest = np.flatnonzero(~keep)
     if len(rest):
-        dist, _ = cKDTree(pts).query(pts[rest], k=7)
+        dist, _ = scan_tree(pts).query(pts[rest], k=7)
         keep[rest] = dist[:, -1] <= radius
     return pts[keep]
 

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..frames import apply_transform, invert_transform, rotation_angle
-from .model import Model, cell_keys
+from .model import Model, cell_keys, scan_tree
 from .scanstats import ScanStats
 from .steps import subsample, views_array
 from .surface import SurfaceObjective, apply_step, pose_directions
@@ -183,7 +183,7 @@ class Scorer:
 
     def _tree(self) -> cKDTree:
         if self._scan_tree is None:
-            self._scan_tree = cKDTree(self.scan)
+            self._scan_tree = scan_tree(self.scan)
         return self._scan_tree
 
     def design_effect(self, T: np.ndarray, gate: float) -> float:
