@@ -27,6 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from ..frames import (
@@ -36,7 +37,7 @@ from ..frames import (
     invert_transform,
     make_transform,
 )
-from .model import Model
+from .model import Model, scan_tree
 from .native import quiet_open3d
 from .result import RegistrationResult
 from .scanstats import (
@@ -138,6 +139,7 @@ class Problem:
     belt2scanner: np.ndarray | None = None
     noise_mm: float | None = None
     view_known: bool = True  # given, or the scan frame's origin: not estimated from surfaces
+    tree: cKDTree | None = None  # over the scan, when built already (a scorer checks it is)
 
     def scorer(self, max_points: int = 3000) -> Scorer:
         return Scorer(
@@ -149,6 +151,7 @@ class Problem:
             max_points=max_points,
             voxel=self.voxel,
             view_known=self.view_known,
+            tree=self.tree,
         )
 
 
@@ -574,10 +577,11 @@ def register(
         clean = clean_scan(pts, voxel)
         if len(clean) < 10:
             raise ValueError("the scan holds fewer than 10 points after removing isolated outliers")
-        stats = scan_stats(clean, noise_mm=noise_mm)
+        tree = scan_tree(clean)  # the statistics' and the scorers'
+        stats = scan_stats(clean, noise_mm=noise_mm, tree=tree)
         sym = model_symmetries(model)
         views, view_info = _viewpoints(viewpoint, clean, stats.noise_mm)
-        pr = Problem(model, clean, views, voxel, seed, stats, belt2scanner, noise_mm)
+        pr = Problem(model, clean, views, voxel, seed, stats, belt2scanner, noise_mm, tree=tree)
         result, view_info = _solve(pr, method, sym, view_info)
         if _origin_sees_through(result, view_info, clean):
             # the origin was only assumed to be the scanner, and nothing in the scan confirms
@@ -652,7 +656,8 @@ def _solve(pr: Problem, method: str, sym: Symmetries, view_info: dict):
         return {**result, "support": {}}, info
     support, on = found
     kept = pr.scan[~on]
-    pr = replace(pr, scan=kept, stats=scan_stats(kept, noise_mm=pr.noise_mm))
+    tree = scan_tree(kept)
+    pr = replace(pr, scan=kept, stats=scan_stats(kept, noise_mm=pr.noise_mm, tree=tree), tree=tree)
     result, info, _ = _solve_once(pr, method, sym, view_info)
     return {**result, "support": support.to_dict()}, info
 

@@ -67,7 +67,10 @@ def scan_spacing(points: np.ndarray, max_points: int = 1000) -> float:
 
 
 def scan_stats(
-    points: np.ndarray, max_points: int = 400, noise_mm: float | None = None
+    points: np.ndarray,
+    max_points: int = 400,
+    noise_mm: float | None = None,
+    tree: cKDTree | None = None,
 ) -> ScanStats:
     """Spacing, noise and outlier share of a scan (see the module docstring).
 
@@ -81,10 +84,12 @@ def scan_stats(
     whose own distance to the plane of their neighbours exceeds
     ``OUTLIER_SIGMA`` times it are counted as outliers, with those whose
     ``K_LOCAL``-th neighbour lies beyond six spacings (isolated). With the
-    scanner's ``noise_mm`` known, it is not estimated.
+    scanner's ``noise_mm`` known, it is not estimated. ``tree``: a k-d tree over these very
+    points, when one is built already.
     """
     pts = np.asarray(points, dtype=float)
-    tree = scan_tree(pts)
+    if tree is None or tree.data is not pts:
+        tree = scan_tree(pts)
     q = pts[_subsample(pts, max_points)]
     dist, _ = tree.query(q, k=min(K_LOCAL, len(pts) - 1) + 1)
     spacing = float(np.median(dist[:, 1]))

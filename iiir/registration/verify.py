@@ -158,6 +158,7 @@ class Scorer:
         sample_mm: float | None = None,
         voxel: float = 0.0,
         view_known: bool = True,
+        tree: cKDTree | None = None,
     ):
         self.model, self.viewpoint, self.stats, self.noise_mm = model, viewpoint, stats, noise_mm
         self.voxel, self.view_known = voxel, view_known
@@ -166,7 +167,8 @@ class Scorer:
         self.sample_mm = sample_mm or max(2.0 * stats.spacing_mm, model.scale_mm / 50.0)
         self._res: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._effect: dict[tuple[int, float], tuple[np.ndarray, float]] = {}
-        self._scan_tree: cKDTree | None = None
+        # a tree built over this very scan already (not over another, or a copy of it)
+        self._scan_tree = tree if tree is not None and tree.data is scan else None
 
     def residuals(self, T: np.ndarray) -> np.ndarray:
         """The scan points' distances to the model surface at pose T (cached per pose)."""
