@@ -101,9 +101,21 @@ class DistanceGrid:
         """Distances at the nearest grid sample (fast; within half a cell's diagonal). Points
         outside the grid take the border's value, which is the cap (the grid reaches that
         far beyond its points)."""
-        idx = np.rint((p - self.lo) / self.res).astype(np.int64).reshape(-1, 3).T
-        flat = np.ravel_multi_index(tuple(idx), self.D.shape, mode="clip")
-        return self.D.ravel()[flat].reshape(p.shape[:-1])
+        return self.at((p - self.lo) / self.res)
+
+    def at(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`nearest` at points given in grid units, (p - lo) / res (overwritten)."""
+        np.rint(q, out=q)
+        np.clip(q, 0, np.array(self.D.shape) - 1, out=q)
+        # the flat index as a float product: exact for whole numbers this small, and it took
+        # less than half the time of an integer product or NumPy's ravel_multi_index (one-off)
+        flat = (q @ self._strides()).astype(np.intp)
+        return self.D.ravel()[flat]
+
+    def _strides(self) -> np.ndarray:
+        """The flat index's step along each axis, as floats."""
+        n = self.D.shape
+        return np.array([n[1] * n[2], n[2], 1.0])
 
     def __call__(self, p: np.ndarray) -> np.ndarray:
         """Trilinear distances."""
@@ -128,7 +140,7 @@ class DistanceGrid:
         f = (q - i0).astype(np.float32)
         pack = self._packed()
         strides = np.array([shape[1] * shape[2], shape[2], 1])
-        base = i0 @ strides
+        base = (i0 @ self._strides()).astype(np.int64)  # exact (see nearest)
         out = np.zeros((len(q), 4), np.float32)
         for dx, wx in ((0, 1 - f[:, 0]), (1, f[:, 0])):
             for dy, wy in ((0, 1 - f[:, 1]), (1, f[:, 1])):
@@ -247,6 +259,27 @@ def _two_way_cost(R, t, S, M_of, mgrid, sgrid, gate):
     return cost
 
 
+def _sweep_screen(S0, rolls, T_v, centres, M_v, c_s, mgrid, sgrid, gate) -> np.ndarray:
+    """:func:`_two_way_cost` of every (view, roll) hypothesis of :func:`sweep_views`, (V * R,)
+    in its order, as two matrix products: hypothesis (v, r) turns the model by rolls[r] T_v
+    and puts view v's centre c_v on the scan's centre c_s, so a scan point s lands in the
+    model frame at (s - c_s) rolls[r] T_v + c_v and a model sample m in the scan frame at
+    (m - c_v) T_v^T rolls[r]^T + c_s (as rows). Each product gives the grid's own units at
+    once (the offsets as a fourth, homogeneous row). ``S0`` holds the scan points less c_s."""
+    V, n_rolls, n = len(T_v), len(rolls), len(S0)
+    Q = np.ones((n_rolls * n, 4))
+    Q[:, :3] = np.einsum("nj,rjk->rnk", S0, rolls).reshape(-1, 3)
+    to_grid = np.vstack([np.concatenate(T_v, axis=1), (centres - mgrid.lo).reshape(1, -1)])
+    d = mgrid.at((Q @ (to_grid / mgrid.res)).reshape(-1, V, 3)).reshape(n_rolls, n, V)
+    cost = np.mean(np.minimum(d, gate) ** 2, axis=1).T  # (V, R)
+    W = np.ones((V * len(M_v[0]), 4))
+    W[:, :3] = np.einsum("vmj,vkj->vmk", M_v - centres[:, None], T_v).reshape(-1, 3)
+    rolls_t = np.concatenate(np.swapaxes(rolls, 1, 2), axis=1)
+    to_grid = np.vstack([rolls_t, np.tile(c_s - sgrid.lo, n_rolls)])
+    e = sgrid.at((W @ (to_grid / sgrid.res)).reshape(-1, n_rolls, 3)).reshape(V, -1, n_rolls)
+    return (cost + np.mean(np.minimum(e, gate) ** 2, axis=1)).ravel()
+
+
 def sweep_views(
     model: Model,
     scan: np.ndarray,
@@ -269,17 +302,21 @@ def sweep_views(
     angles = np.linspace(0.0, 2 * np.pi, N_ROLLS, endpoint=False)
     rolls = Rotation.from_rotvec(np.outer(angles, view_axis)).as_matrix()
     # every (view, roll) at once: rotations (V, R, 3, 3), translations, the views' samples
-    R = np.einsum("rij,vjk->vrik", rolls, _turns(np.stack([v.direction for v in views]), view_axis))
-    t = c_s - np.einsum("vrij,vj->vri", R, np.stack([v.centre for v in views]))
+    T_v = _turns(np.stack([v.direction for v in views]), view_axis)
+    centres = np.stack([v.centre for v in views])
+    R = np.einsum("rij,vjk->vrik", rolls, T_v)
+    t = c_s - np.einsum("vrij,vj->vri", R, centres)
+    R, t = R.reshape(-1, 3, 3), t.reshape(-1, 3)
     M = view_samples(model, voxel, seed)
-    M = np.broadcast_to(M[:, None], (len(views), N_ROLLS, *M.shape[1:]))
-    R, t, M = R.reshape(-1, 3, 3), t.reshape(-1, 3), M.reshape(-1, *M.shape[2:])
     # a screen on a few of the points first; the best share is scored on all of them
     n_scan, n_model = SCREEN_POINTS
-    screen = _two_way_cost(R, t, S[:n_scan], M[:, :n_model], mgrid, sgrid, 2.0 * voxel)
+    screen = _sweep_screen(
+        S[:n_scan] - c_s, rolls, T_v, centres, M[:, :n_model], c_s, mgrid, sgrid, 2.0 * voxel
+    )
     keep = np.argsort(screen, kind="stable")[: max(ALIGN_BATCH, int(SCREEN_KEEP * len(R)))]
     cost = np.full(len(R), np.inf)
-    cost[keep] = _two_way_cost(R[keep], t[keep], S, M[keep], mgrid, sgrid, 2.0 * voxel)
+    M = M[keep // N_ROLLS]  # hypothesis v * N_ROLLS + r is scored on view v's samples
+    cost[keep] = _two_way_cost(R[keep], t[keep], S, M, mgrid, sgrid, 2.0 * voxel)
     return R, t, cost
 
 
