@@ -215,7 +215,8 @@ def model_views(model: Model, spacing: float) -> list[View]:
 def view_samples(model: Model, spacing: float, seed: int) -> np.ndarray:
     """(V, ``SWEEP_MODEL_POINTS``, 3): each of :func:`model_views`' views' samples drawn at
     random, view k's with seed + k (cached on the model: every scan of a sweep draws the same;
-    drawn afresh, they took a twentieth of a registration of the real bunny; one-off)."""
+    drawn afresh, they took 7.5 ms a draw, three draws a registration of the real bunny;
+    one-off)."""
     cache = model.cache()
     key = ("view samples", round(spacing, 9), seed)
     if key not in cache:
@@ -464,8 +465,8 @@ def _belt_sweep(model: Model, voxel: float, yaw_step_deg: float, seed: int):
     """What the belt prior's sweep takes from the model alone (cached on the model): for every
     stable face and yaw, the rotation in the belt frame (K, 3, 3), the middle of the surface
     seen from above (K, 2), the height of the model's origin (K,), and the samples it is scored
-    on (K, ``SWEEP_MODEL_POINTS``, 3). Worked out afresh for each scan, they took a tenth of a
-    twin scan's belt-prior registration (one-off)."""
+    on (K, ``SWEEP_MODEL_POINTS``, 3). Worked out afresh for each scan, they took 3.3 to 4.2 ms
+    of each of the library parts' twin scans (one-off)."""
     cache = model.cache()
     key = ("belt sweep", round(voxel, 9), float(yaw_step_deg), seed)
     if key in cache:
