@@ -24,9 +24,10 @@ from iiir.registration import (
     refine_surface,
     register,
     scan_stats,
+    search,
     verify,
 )
-from iiir.registration.model import outward_triangles, wound_alike
+from iiir.registration.model import outward_triangles, scan_tree, wound_alike
 from iiir.registration.scanstats import (
     FROM_GRID,
     MIN_GRID_ORDER,
@@ -1057,3 +1058,56 @@ def test_a_twin_upside_down_does_not_win_on_the_table_left_in_the_scan(models):
     assert res.status == "ok", res.reason
     assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 2.0, e
     assert res.support["share"] > 0.1
+
+
+def test_the_sweeps_screen_is_the_two_way_cost_of_each_hypothesis(models):
+    """The screen's two matrix products give each (view, roll) hypothesis the two-way cost that
+    placing it point by point gives (to the grids' single precision), and keep the same best
+    tenth."""
+    box = _model(models, "bracket")
+    scan = next(iter(evaluation.depth_scans(["bracket"], [3]))).points
+    voxel = box.scale_mm / 40.0
+    views = search.model_views(box, voxel)
+    mgrid = search.model_grid(box, voxel)
+    sgrid = search.DistanceGrid.of_points(scan, 0.75 * voxel, 4.0 * voxel)
+    axis = perpendicular(np.array([0.3, -0.2, 0.9]))
+    rolls = Rotation.from_rotvec(np.outer(np.linspace(0, 2 * np.pi, 30, endpoint=False), axis))
+    rolls = rolls.as_matrix()
+    T_v = search._turns(np.stack([v.direction for v in views]), axis)
+    centres = np.stack([v.centre for v in views])
+    c_s = scan.mean(axis=0)
+    S = search._take(scan, 30, 0)
+    M = search.view_samples(box, voxel, 0)[:, :15]
+    R = np.einsum("rij,vjk->vrik", rolls, T_v).reshape(-1, 3, 3)
+    t = (c_s - np.einsum("vrij,vj->vri", R.reshape(len(views), 30, 3, 3), centres)).reshape(-1, 3)
+    one_by_one = search._two_way_cost(R, t, S, np.repeat(M, 30, axis=0), mgrid, sgrid, 2 * voxel)
+    screen = search._sweep_screen(S - c_s, rolls, T_v, centres, M, c_s, mgrid, sgrid, 2 * voxel)
+    assert np.allclose(screen, one_by_one, rtol=1e-5, atol=1e-9 * voxel**2)
+    best = len(R) // 10
+    a, b = np.argsort(one_by_one, kind="stable"), np.argsort(screen, kind="stable")
+    assert len(set(a[:best]) ^ set(b[:best])) <= 2
+
+
+def test_a_distance_grid_reads_the_nearest_sample_and_its_border_beyond(rng):
+    """The nearest sample of every point, the border's for points outside the grid."""
+    grid = search.DistanceGrid(np.array([-1.0, 2.0, 0.5]), 0.5, rng.random((7, 5, 9)), 1.0)
+    p = rng.uniform([-3.0, 0.0, -1.5], [4.0, 6.0, 6.0], (2000, 3))
+    idx = np.clip(np.rint((p - grid.lo) / grid.res).astype(int), 0, np.array(grid.D.shape) - 1)
+    assert np.array_equal(grid.nearest(p), grid.D[tuple(idx.T)])
+    assert np.array_equal(grid.nearest(p.reshape(40, 50, 3)), grid.D[tuple(idx.T)].reshape(40, 50))
+
+
+def test_a_scorer_takes_a_k_d_tree_only_when_it_was_built_over_its_own_scan(models):
+    """Given a tree over another scan, a scorer builds its own: the coverage is the same."""
+    box = _model(models, "box")
+    ls = next(iter(evaluation.depth_scans(["box"], [2])))
+    stats = scan_stats(ls.points)
+    view = np.zeros((1, 3))
+    other = scan_tree(ls.points[::2].copy())
+    own = scan_tree(ls.points)
+    plain = Scorer(box, ls.points, view, stats).coverage_distances(ls.truth)
+    wrong = Scorer(box, ls.points, view, stats, tree=other)
+    assert wrong._tree() is not other
+    assert np.array_equal(wrong.coverage_distances(ls.truth), plain)
+    right = Scorer(box, ls.points, view, stats, tree=own)
+    assert right._tree() is own and np.array_equal(right.coverage_distances(ls.truth), plain)
