@@ -311,9 +311,9 @@ def refine_distinct(
     """The poses refined finely, in order, leaving out any that reaches a pose already refined
     (within ``DISTINCT_POSE_SHARE``, up to the model's symmetries), here or in ``done``:
     grading would merge it with that one. A mesh model's refinement stops such a pose after
-    its first surface fit; with ``hopeless`` (a scorer and the best pose), also one that the
-    evidence then puts more than ``HOPELESS_TWIN_EVIDENCE`` behind the best (it is kept as it
-    is)."""
+    its first surface fit; with ``hopeless`` (a scorer and the best pose, or None for the best
+    of those refined here so far), also one that the evidence then puts more than
+    ``HOPELESS_TWIN_EVIDENCE`` behind the best (it is kept as it is)."""
     known, fine = list(done), []
 
     def new(T: np.ndarray) -> bool:
@@ -325,6 +325,10 @@ def refine_distinct(
         if hopeless is None:
             return True
         scorer, best = hopeless
+        if best is None:
+            if not fine:
+                return True
+            best = _best(scorer, fine)
         return _evidence(scorer, [best, T], T) <= HOPELESS_TWIN_EVIDENCE
 
     for T in poses:
@@ -413,8 +417,9 @@ def settle(pr: Problem, proposal: Proposal) -> tuple[list[Candidate], float, Sco
         for i, c in enumerate(ranked)
         if i < contenders or c.evidence < CLOSE_EVIDENCE
     ][: max(contenders, 4)]
-    fine = refine_distinct(pr, close + list(proposal.extra), sym)
     scorer = pr.scorer()
+    # a contender that its first fit leaves hopelessly behind the best one so far stops there
+    fine = refine_distinct(pr, close + list(proposal.extra), sym, hopeless=(scorer, None))
     mesh = pr.model.mesh is not None
     done, turned = [], []  # the poses finished, and those whose twins were refined
     for _ in range(TWIN_ROUNDS):
