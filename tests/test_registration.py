@@ -925,6 +925,40 @@ def test_a_hopeless_turned_twin_stops_after_its_first_fit_and_stays_hopeless():
     assert early == 9
 
 
+def test_a_hopeless_contender_stops_after_its_first_fit_behind_the_best_so_far():
+    """The real bunny's view-search contenders, refined in turn: the first in full; a later
+    one that its first fit leaves more than ``HOPELESS_TWIN_EVIDENCE`` behind the best so far
+    stops there, and refined to the end it would have stayed beyond the close margin."""
+    from iiir.registration.methods import (
+        CLOSE_EVIDENCE,
+        HOPELESS_TWIN_EVIDENCE,
+        Problem,
+        _evidence,
+        refine_distinct,
+    )
+    from iiir.registration.scanstats import scan_spacing
+    from iiir.registration.steps import auto_voxel, clean_scan
+
+    bunny = evaluation.study_models(["bunny"])["bunny"]
+    scan = [s for s in evaluation.bunny_scans(0) if s.name == "bun045"][0]
+    voxel = auto_voxel(bunny, scan_spacing(scan.points))
+    clean = clean_scan(scan.points, voxel)
+    view = estimate_viewpoint(clean)[0].reshape(-1, 3)
+    pr = Problem(bunny, clean, view, voxel, 0, scan_stats(clean))
+    hyps, _ = search.global_hypotheses(bunny, clean, [view[0]], voxel, 8, 0)
+    scorer, sym = pr.scorer(), model_symmetries(bunny)
+    stopped = refine_distinct(pr, hyps[:4], sym, hopeless=(scorer, None))
+    full = refine_distinct(pr, hyps[:4], sym)
+    assert np.array_equal(stopped[0], full[0])
+    best = min(full, key=lambda T: scorer.candidates([T], False)[0][0].cost)
+    early = [T for T in stopped if not any(np.allclose(T, F) for F in full)]
+    assert early, "no contender stopped early"
+    for T in early:
+        assert _evidence(scorer, [*stopped, T], T) > HOPELESS_TWIN_EVIDENCE
+    for T in full:
+        assert T is best or _evidence(scorer, [best, T], T) > CLOSE_EVIDENCE
+
+
 def _on_table(name: str, seed: int, margin_mm: float, noise_mm: float = 1.0):
     """A depth-camera scan of a part on a table that the user cut off ``margin_mm`` above
     its plane, and the table's plane in the camera frame (unit normal toward the camera)."""
