@@ -884,6 +884,22 @@ def test_a_plates_half_turns_are_its_near_twins_and_a_bunnys_turns_are_not(model
     assert not near_twins(evaluation.study_models(["bunny"])["bunny"]).any()
 
 
+def _bunny_problem(name: str, view=None):
+    """What ``register`` hands the methods for one real bunny scan (cleaned at the automatic
+    voxel, its statistics; the viewpoint given, else estimated from the scan)."""
+    from iiir.registration.methods import Problem
+    from iiir.registration.scanstats import scan_spacing
+    from iiir.registration.steps import auto_voxel, clean_scan
+
+    bunny = evaluation.study_models(["bunny"])["bunny"]
+    scan = [s for s in evaluation.bunny_scans(0) if s.name == name][0]
+    voxel = auto_voxel(bunny, scan_spacing(scan.points))
+    clean = clean_scan(scan.points, voxel)
+    view = estimate_viewpoint(clean)[0] if view is None else view
+    pr = Problem(bunny, clean, np.reshape(view, (-1, 3)), voxel, 0, scan_stats(clean))
+    return scan, pr, pr.scorer(), model_symmetries(bunny)
+
+
 def test_a_hopeless_turned_twin_stops_after_its_first_fit_and_stays_hopeless():
     """The real bunny's turned twins are about 7 behind its pose in evidence after their
     first surface fit and stay there when refined to the end. All nine of its quarter and
@@ -893,25 +909,16 @@ def test_a_hopeless_turned_twin_stops_after_its_first_fit_and_stays_hopeless():
     from iiir.registration.methods import (
         CLOSE_EVIDENCE,
         HOPELESS_TWIN_EVIDENCE,
-        Problem,
         _evidence,
         _turned,
         refine_distinct,
     )
-    from iiir.registration.scanstats import scan_spacing
-    from iiir.registration.steps import auto_voxel, clean_scan
 
-    bunny = evaluation.study_models(["bunny"])["bunny"]
     scan = [s for s in evaluation.bunny_scans(0) if s.name == "bun000"][0]
-    res = register(bunny, scan.points, seed=0)
+    res = register(evaluation.study_models(["bunny"])["bunny"], scan.points, seed=0)
     assert res.status == "ok"
     best = res.model2scanner
-    voxel = auto_voxel(bunny, scan_spacing(scan.points))
-    clean = clean_scan(scan.points, voxel)
-    view = np.asarray(res.to_dict()["viewpoint"]["points"], dtype=float).reshape(-1, 3)
-    pr = Problem(bunny, clean, view, voxel, 0, scan_stats(clean))
-    scorer = pr.scorer()
-    sym = model_symmetries(bunny)
+    _, pr, scorer, sym = _bunny_problem("bun000", res.to_dict()["viewpoint"]["points"])
     early = 0
     for twin in _turned(pr, best):
         stopped = refine_distinct(pr, [twin], sym, done=[best], hopeless=(scorer, best))
@@ -932,21 +939,12 @@ def test_a_hopeless_contender_stops_after_its_first_fit_behind_the_best_so_far()
     from iiir.registration.methods import (
         CLOSE_EVIDENCE,
         HOPELESS_TWIN_EVIDENCE,
-        Problem,
         _evidence,
         refine_distinct,
     )
-    from iiir.registration.scanstats import scan_spacing
-    from iiir.registration.steps import auto_voxel, clean_scan
 
-    bunny = evaluation.study_models(["bunny"])["bunny"]
-    scan = [s for s in evaluation.bunny_scans(0) if s.name == "bun045"][0]
-    voxel = auto_voxel(bunny, scan_spacing(scan.points))
-    clean = clean_scan(scan.points, voxel)
-    view = estimate_viewpoint(clean)[0].reshape(-1, 3)
-    pr = Problem(bunny, clean, view, voxel, 0, scan_stats(clean))
-    hyps, _ = search.global_hypotheses(bunny, clean, [view[0]], voxel, 8, 0)
-    scorer, sym = pr.scorer(), model_symmetries(bunny)
+    _, pr, scorer, sym = _bunny_problem("bun045")
+    hyps, _ = search.global_hypotheses(pr.model, pr.scan, [pr.viewpoint[0]], pr.voxel, 8, 0)
     stopped = refine_distinct(pr, hyps[:4], sym, hopeless=(scorer, None))
     full = refine_distinct(pr, hyps[:4], sym)
     assert np.array_equal(stopped[0], full[0])
