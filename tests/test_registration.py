@@ -1096,11 +1096,11 @@ def test_the_sweeps_screen_is_the_two_way_cost_of_each_hypothesis(models):
     """The screen's two matrix products give each (view, roll) hypothesis the two-way cost that
     placing it point by point gives (to the grids' single precision), and keep the same best
     tenth."""
-    box = _model(models, "bracket")
+    bracket = _model(models, "bracket")
     scan = next(iter(evaluation.depth_scans(["bracket"], [3]))).points
-    voxel = box.scale_mm / 40.0
-    views = search.model_views(box, voxel)
-    mgrid = search.model_grid(box, voxel)
+    voxel = bracket.scale_mm / 40.0
+    views = search.model_views(bracket, voxel)
+    mgrid = search.model_grid(bracket, voxel)
     sgrid = search.DistanceGrid.of_points(scan, 0.75 * voxel, 4.0 * voxel)
     axis = perpendicular(np.array([0.3, -0.2, 0.9]))
     rolls = Rotation.from_rotvec(np.outer(np.linspace(0, 2 * np.pi, 30, endpoint=False), axis))
@@ -1109,7 +1109,7 @@ def test_the_sweeps_screen_is_the_two_way_cost_of_each_hypothesis(models):
     centres = np.stack([v.centre for v in views])
     c_s = scan.mean(axis=0)
     S = search._take(scan, 30, 0)
-    M = search.view_samples(box, voxel, 0)[:, :15]
+    M = search.view_samples(bracket, voxel, 0)[:, :15]
     R = np.einsum("rij,vjk->vrik", rolls, T_v).reshape(-1, 3, 3)
     t = (c_s - np.einsum("vrij,vj->vri", R.reshape(len(views), 30, 3, 3), centres)).reshape(-1, 3)
     one_by_one = search._two_way_cost(R, t, S, np.repeat(M, 30, axis=0), mgrid, sgrid, 2 * voxel)

@@ -184,10 +184,14 @@ def voxel_indices(points: np.ndarray, voxel: float) -> np.ndarray:
     return np.sort(idx)
 
 
-def scan_tree(points: np.ndarray) -> cKDTree:
+def scan_tree(points: np.ndarray, built: cKDTree | None = None) -> cKDTree:
     """A k-d tree over a scan's points, built for a few thousand queries: unbalanced and with
     its nodes left loose, which finds the same nearest neighbours and took half the time to
-    build on the real bunny's 40,000 points (5.9 against 10.5 ms; one-off)."""
+    build on the real bunny's 40,000 points (5.9 against 10.5 ms; one-off). ``built``, a tree
+    already built over these very points (not over another array, or a copy), is returned
+    as it is."""
+    if built is not None and built.data is points:
+        return built
     return cKDTree(points, balanced_tree=False, compact_nodes=False)
 
 

@@ -88,8 +88,7 @@ def scan_stats(
     points, when one is built already.
     """
     pts = np.asarray(points, dtype=float)
-    if tree is None or tree.data is not pts:
-        tree = scan_tree(pts)
+    tree = scan_tree(pts, tree)
     q = pts[_subsample(pts, max_points)]
     dist, _ = tree.query(q, k=min(K_LOCAL, len(pts) - 1) + 1)
     spacing = float(np.median(dist[:, 1]))

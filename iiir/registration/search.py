@@ -139,8 +139,9 @@ class DistanceGrid:
         i0 = q.astype(np.int64)  # floor: q is not negative
         f = (q - i0).astype(np.float32)
         pack = self._packed()
-        strides = np.array([shape[1] * shape[2], shape[2], 1])
-        base = (i0 @ self._strides()).astype(np.int64)  # exact (see nearest)
+        strides = self._strides()
+        base = (i0 @ strides).astype(np.int64)  # exact (see nearest)
+        strides = strides.astype(np.int64)
         out = np.zeros((len(q), 4), np.float32)
         for dx, wx in ((0, 1 - f[:, 0]), (1, f[:, 0])):
             for dy, wy in ((0, 1 - f[:, 1]), (1, f[:, 1])):

@@ -162,13 +162,13 @@ class Scorer:
     ):
         self.model, self.viewpoint, self.stats, self.noise_mm = model, viewpoint, stats, noise_mm
         self.voxel, self.view_known = voxel, view_known
-        self.scan = scan  # the whole scan, for coverage (its k-d tree built when first asked)
+        self.scan = scan  # the whole scan, for coverage (its k-d tree built when first asked,
+        # unless ``tree`` was built over this very scan)
         self.points = subsample(scan, max_points)
         self.sample_mm = sample_mm or max(2.0 * stats.spacing_mm, model.scale_mm / 50.0)
         self._res: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._effect: dict[tuple[int, float], tuple[np.ndarray, float]] = {}
-        # a tree built over this very scan already (not over another, or a copy of it)
-        self._scan_tree = tree if tree is not None and tree.data is scan else None
+        self._scan_tree = tree
 
     def residuals(self, T: np.ndarray) -> np.ndarray:
         """The scan points' distances to the model surface at pose T (cached per pose)."""
@@ -184,8 +184,7 @@ class Scorer:
         return self._tree().query(vis)[0] if len(vis) else np.zeros(0)
 
     def _tree(self) -> cKDTree:
-        if self._scan_tree is None:
-            self._scan_tree = scan_tree(self.scan)
+        self._scan_tree = scan_tree(self.scan, self._scan_tree)
         return self._scan_tree
 
     def design_effect(self, T: np.ndarray, gate: float) -> float:
