@@ -170,7 +170,7 @@ def stable_poses(vertices: np.ndarray, center_of_mass: np.ndarray) -> list[Stabl
         key = tuple(np.round(eq, 6))
         faces.setdefault(key, []).extend(simplex.tolist())
     poses = []
-    for key, idx in faces.items():
+    for key, idx in _may_hold(vertices, center_of_mass, faces):
         normal = np.array(key[:3]) / np.linalg.norm(key[:3])
         pts = vertices[np.unique(idx)]
         # the centre of mass can project inside the face by the margin only within the
@@ -198,6 +198,28 @@ def stable_poses(vertices: np.ndarray, center_of_mass: np.ndarray) -> list[Stabl
         poses.append(StablePose(T, normal, float(face_hull.volume)))
     poses.sort(key=lambda p: -p.area_mm2)
     return poses
+
+
+def _may_hold(vertices: np.ndarray, center_of_mass: np.ndarray, faces: dict[tuple, list[int]]):
+    """The hull's faces, in order, less the single facets that clearly fail
+    :func:`stable_poses`' bounding-circle test (all at once: a curved hull, the real bunny's,
+    has thousands of facets, and one by one they took 0.17 s; one-off). A facet that
+    comes within a hair of passing is kept for that test itself, so the faces that pass are
+    the same ones."""
+    single = [k for k, (key, idx) in enumerate(faces.items()) if len(idx) == 3]
+    items = list(faces.items())
+    if single:
+        keys = np.array([items[k][0][:3] for k in single])
+        normal = keys / np.linalg.norm(keys, axis=1, keepdims=True)
+        P = vertices[np.sort([items[k][1] for k in single], axis=1)]
+        centre = P.mean(axis=1)
+        d = center_of_mass - centre
+        across = np.linalg.norm(d - np.sum(d * normal, axis=1, keepdims=True) * normal, axis=1)
+        radius = np.linalg.norm(P - centre[:, None], axis=2).max(axis=1)
+        fails = across + STABILITY_MARGIN_MM > radius + 1e-9 * (radius + across + 1.0)
+        drop = {k for k, f in zip(single, fails, strict=True) if f}
+        items = [item for k, item in enumerate(items) if k not in drop]
+    return items
 
 
 def raycasting_scene(*meshes: tuple[np.ndarray, np.ndarray]) -> o3d.t.geometry.RaycastingScene:

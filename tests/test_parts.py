@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy.spatial import ConvexHull
 
 from iiir import paper, shapes
 from iiir.frames import angles_from_normal
@@ -54,6 +55,31 @@ def test_a_box_resting_anyhow_has_six_stable_faces():
 
     V, _, _ = shapes.build_part("box")
     assert len(stable_poses(V, V.mean(axis=0))) == 6
+
+
+def test_the_faces_dropped_unexamined_all_fail_the_bounding_circle(rng):
+    """The single facets of a curved hull that the stable-pose search drops all at once are
+    ones that its own bounding-circle test, face by face, rejects: none that passes it."""
+    from iiir.parts import STABILITY_MARGIN_MM, _may_hold
+
+    for scale in (1.0, 3.0, 10.0):
+        P = rng.normal(size=(2000, 3)) * np.array([30.0, 20.0, 8.0]) * scale
+        com = P.mean(axis=0) + rng.normal(0.0, 0.5 * scale, 3)
+        hull = ConvexHull(P)
+        faces: dict[tuple, list[int]] = {}
+        for simplex, eq in zip(hull.simplices, hull.equations, strict=True):
+            faces.setdefault(tuple(np.round(eq, 6)), []).extend(simplex.tolist())
+        kept = [key for key, _ in _may_hold(P, com, faces)]
+        assert kept == [key for key in faces if key in set(kept)]  # in order
+        for key, idx in faces.items():
+            pts = P[np.unique(idx)]
+            normal = np.array(key[:3]) / np.linalg.norm(key[:3])
+            d = com - pts.mean(axis=0)
+            across = np.linalg.norm(d - (d @ normal) * normal)
+            passes = across + STABILITY_MARGIN_MM <= np.linalg.norm(pts - pts.mean(0), axis=1).max()
+            if passes:
+                assert key in kept
+        assert len(kept) < len(faces)  # it does drop some
 
 
 def _write_part(tmp_path, spec, mesh_src="box"):

@@ -1129,6 +1129,60 @@ def test_a_distance_grid_reads_the_nearest_sample_and_its_border_beyond(rng):
     assert np.array_equal(grid.nearest(p.reshape(40, 50, 3)), grid.D[tuple(idx.T)].reshape(40, 50))
 
 
+def _fine_sphere(radius_mm: float = 40.0, resolution: int = 40) -> Model:
+    """A sphere of many small triangles: most of its distance grid lies beyond the margin."""
+    mesh = o3d.geometry.TriangleMesh.create_sphere(radius_mm, resolution)
+    return Model.from_mesh("sphere", np.asarray(mesh.vertices), np.asarray(mesh.triangles))
+
+
+@pytest.mark.parametrize("name", ["sphere", "bracket"])
+def test_a_models_distance_grid_is_its_capped_distances_to_the_last_bit(models, name):
+    """The grid queries only the samples near the surface and gives the others the cap: the
+    same grid as every sample queried and capped, on a fine mesh (a sphere, where the
+    capped samples are many) and on a CAD part."""
+    model = _fine_sphere() if name == "sphere" else _model(models, name)
+    for voxel in (model.scale_mm / 40.0, model.scale_mm / 23.0):
+        res, margin = 0.75 * voxel, search.GRID_MARGIN * voxel
+        grid = search.DistanceGrid.of_model(model, res, margin)
+        axes = [
+            np.arange(grid.lo[i], grid.lo[i] + res * (n - 0.5), res)
+            for i, n in enumerate(grid.D.shape)
+        ]
+        G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        every = np.minimum(model.distance(G), margin).reshape(grid.D.shape).astype(np.float32)
+        assert np.array_equal(grid.D, every)
+    if name == "sphere":
+        assert 0.2 < np.mean(grid.D == np.float32(margin)) < 0.9  # the cap is taken unqueried
+
+
+@pytest.mark.parametrize("name", ["sphere", "bunny", "plate"])
+def test_a_models_distance_floor_never_exceeds_its_distance(models, name, rng):
+    """The vertex distance less the longest edge lies below the exact distance, near the
+    surface and far off it; for the fine meshes it comes close far off it."""
+    if name == "bunny":
+        model = evaluation.study_models(["bunny"])["bunny"]
+    else:
+        model = _fine_sphere() if name == "sphere" else _model(models, name)
+    P = model.points[rng.integers(len(model.points), size=3000)]
+    for spread in (0.002, 0.05, 0.5):
+        p = P + rng.normal(0.0, spread * model.scale_mm, P.shape)
+        floor, exact = model.distance_floor(p), model.distance(p)
+        assert np.all(floor <= exact)
+        if name != "plate" and spread == 0.5:
+            assert np.median(exact - floor) < 0.1 * np.median(exact)
+
+
+def test_the_distance_floor_holds_at_the_triangles_centres():
+    """At the centre of an equilateral triangle the mesh is at distance 0 and its corners
+    at 1/sqrt(3) of an edge: the floor must give up at least that much (a flat-faced
+    icosahedron, all edges alike)."""
+    mesh = o3d.geometry.TriangleMesh.create_icosahedron(50.0).subdivide_midpoint(2)
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+    model = Model.from_mesh("icosahedron", V, F)
+    centres = V[F].mean(axis=1)
+    assert np.all(model.distance_floor(centres) <= model.distance(centres))
+
+
 def test_a_scorer_takes_a_k_d_tree_only_when_it_was_built_over_its_own_scan(models):
     """Given a tree over another scan, a scorer builds its own: the coverage is the same."""
     box = _model(models, "box")

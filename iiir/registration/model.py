@@ -123,6 +123,21 @@ class Model:
             return sc.compute_distance(q).numpy().astype(float)
         return self.tree().query(points_in_model)[0]
 
+    def distance_floor(self, points_in_model: np.ndarray) -> np.ndarray:
+        """A lower bound of :meth:`distance`, many times cheaper on a fine mesh: the distance to
+        the nearest mesh vertex less the mesh's longest edge (every point of a triangle lies
+        within its longest edge of each of its corners) and a hair for the single-precision
+        geometry of :meth:`distance`; for a cloud, the distance itself."""
+        if self.mesh is None:
+            return self.distance(points_in_model)
+        c = self.cache()
+        if "vertex_tree" not in c:
+            V, F = self.mesh
+            edges = V[F] - V[np.roll(F, 1, axis=1)]
+            c["vertex_tree"] = (cKDTree(V), float(np.sqrt(np.max(np.sum(edges**2, axis=2)))))
+        tree, longest = c["vertex_tree"]
+        return tree.query(points_in_model)[0] - longest - 1e-5 * self.scale_mm
+
     def signed_distance(self, points_in_model: np.ndarray) -> np.ndarray:
         """Signed distance of points to the model surface, positive on the side its normals
         face (the closest mesh point and its face's normal; the nearest sample's, for clouds)."""

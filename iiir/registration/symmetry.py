@@ -152,6 +152,15 @@ def _error(model: Model, T: np.ndarray, pts: np.ndarray) -> float:
     return float(np.percentile(model.distance(pts @ T[:3, :3].T + T[:3, 3]), 99.5))
 
 
+def _floor_error(model: Model, T: np.ndarray, pts: np.ndarray) -> float:
+    """A lower bound of :func:`_error` (a percentile cannot fall when every value rises),
+    many times cheaper on a fine mesh (:meth:`~iiir.registration.model.Model.distance_floor`):
+    a turned model lies far off its surface, and the exact distances of points far off the
+    real bunny's 16,000 triangles are the costliest. Where it already decides a test, the
+    exact error is not needed."""
+    return float(np.percentile(model.distance_floor(pts @ T[:3, :3].T + T[:3, 3]), 99.5))
+
+
 def model_symmetries(model: Model) -> Symmetries:
     """The model's symmetries (cached on the model); see the module docstring."""
     cache = model.cache()
@@ -188,14 +197,15 @@ def model_symmetries(model: Model) -> Symmetries:
             break  # about a continuous axis, one half turn across it stands for all
         if len(orders) > 1:
             tests = [_turn_about(axis, centroid, a) for a in CONTINUOUS_TEST_DEG]
-            if all(_error(model, T, quick) < 2 * tol for T in tests) and all(
-                _error(model, T, pts) < tol for T in tests
-            ):
+            if all(
+                _floor_error(model, T, quick) < 2 * tol and _error(model, T, quick) < 2 * tol
+                for T in tests
+            ) and all(_error(model, T, pts) < tol for T in tests):
                 continuous.append((axis, centroid))
                 continue
         for n in orders:
             T0 = _turn_about(axis, centroid, 360.0 / n)
-            if _error(model, T0, quick) > 4 * tol:
+            if _floor_error(model, T0, quick) > 4 * tol or _error(model, T0, quick) > 4 * tol:
                 continue  # clearly not a symmetry: no need to refine
             T, err = _fit(model, T0, pts, target)
             if err < tol:
