@@ -206,8 +206,8 @@ def _may_hold(vertices: np.ndarray, center_of_mass: np.ndarray, faces: dict[tupl
     has thousands of facets, and one by one they took 0.17 s; one-off). A facet that
     comes within a hair of passing is kept for that test itself, so the faces that pass are
     the same ones."""
-    single = [k for k, (key, idx) in enumerate(faces.items()) if len(idx) == 3]
     items = list(faces.items())
+    single = [k for k, (_, idx) in enumerate(items) if len(idx) == 3]
     if single:
         keys = np.array([items[k][0][:3] for k in single])
         normal = keys / np.linalg.norm(keys, axis=1, keepdims=True)
@@ -216,7 +216,9 @@ def _may_hold(vertices: np.ndarray, center_of_mass: np.ndarray, faces: dict[tupl
         d = center_of_mass - centre
         across = np.linalg.norm(d - np.sum(d * normal, axis=1, keepdims=True) * normal, axis=1)
         radius = np.linalg.norm(P - centre[:, None], axis=2).max(axis=1)
-        fails = across + STABILITY_MARGIN_MM > radius + 1e-9 * (radius + across + 1.0)
+        # a hair of slack for the rounding of these sums, which the test's own may not share
+        slack = 1e-9 * (radius + across + STABILITY_MARGIN_MM)
+        fails = across + STABILITY_MARGIN_MM > radius + slack
         drop = {k for k, f in zip(single, fails, strict=True) if f}
         items = [item for k, item in enumerate(items) if k not in drop]
     return items
