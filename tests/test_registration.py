@@ -1172,6 +1172,27 @@ def test_a_models_distance_floor_never_exceeds_its_distance(models, name, rng):
             assert np.median(exact - floor) < 0.1 * np.median(exact)
 
 
+@pytest.mark.parametrize("name", ["bracket", "sphere"])
+def test_the_views_rays_cast_in_one_batch_see_what_each_directions_own_rays_see(models, name):
+    """The visible samples of every direction, from one batch of rays, are those that each
+    direction's rays cast on their own find, and none faces away or lies hidden: a ray from
+    each reaches no part of the mesh."""
+    model = _fine_sphere() if name == "sphere" else _model(models, name)
+    pts, nrm = model.coverage_samples(model.scale_mm / 40.0)
+    directions = search.fibonacci_sphere(24)
+    batch = search.visible_from(model, pts, nrm, directions)
+    for v, idx in zip(directions, batch, strict=True):
+        assert np.array_equal(idx, search.visible_from(model, pts, nrm, v[None])[0])
+        assert len(idx) and np.all(nrm[idx] @ v > np.cos(np.radians(search.VIEW_INCIDENCE_DEG)))
+        rays = np.hstack([pts[idx] + 0.01 * model.scale_mm * v, np.broadcast_to(v, (len(idx), 3))])
+        hit = model.scene().cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
+        assert not np.any(np.isfinite(hit))
+    if name == "sphere":  # a convex surface: every facing sample is seen
+        for v, idx in zip(directions, batch, strict=True):
+            facing = np.flatnonzero(nrm @ v > np.cos(np.radians(search.VIEW_INCIDENCE_DEG)))
+            assert np.array_equal(idx, facing)
+
+
 def test_the_distance_floor_holds_at_the_triangles_centres():
     """At the centre of an equilateral triangle the mesh is at distance 0 and its corners
     at 1/sqrt(3) of an edge: the floor must give up at least that much (a flat-faced

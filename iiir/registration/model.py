@@ -132,11 +132,21 @@ class Model:
             return self.distance(points_in_model)
         c = self.cache()
         if "vertex_tree" not in c:
-            V, F = self.mesh
-            edges = V[F] - V[np.roll(F, 1, axis=1)]
-            c["vertex_tree"] = (cKDTree(V), float(np.sqrt(np.max(np.sum(edges**2, axis=2)))))
-        tree, longest = c["vertex_tree"]
-        return tree.query(points_in_model)[0] - longest - 1e-5 * self.scale_mm
+            c["vertex_tree"] = cKDTree(self.mesh[0])
+        floor = c["vertex_tree"].query(points_in_model)[0]
+        return floor - self.longest_edge() - 1e-5 * self.scale_mm
+
+    def longest_edge(self) -> float:
+        """The mesh's longest triangle edge (0 for a cloud; cached)."""
+        c = self.cache()
+        if "longest_edge" not in c:
+            if self.mesh is None:
+                c["longest_edge"] = 0.0
+            else:
+                V, F = self.mesh
+                edges = V[F] - V[np.roll(F, 1, axis=1)]
+                c["longest_edge"] = float(np.sqrt(np.max(np.sum(edges**2, axis=2))))
+        return c["longest_edge"]
 
     def signed_distance(self, points_in_model: np.ndarray) -> np.ndarray:
         """Signed distance of points to the model surface, positive on the side its normals

@@ -199,17 +199,32 @@ class View:
     centre: np.ndarray
 
 
-def visible_from(model: Model, pts: np.ndarray, nrm: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Which samples a far viewer along v sees: facing it, and not hidden by the model."""
-    facing = nrm @ v > np.cos(np.radians(VIEW_INCIDENCE_DEG))
-    idx = np.flatnonzero(facing)
+def visible_from(
+    model: Model, pts: np.ndarray, nrm: np.ndarray, directions: np.ndarray
+) -> list[np.ndarray]:
+    """Which samples a far viewer along each direction sees: facing it, and not hidden by the
+    model (a mesh's rays from every direction cast in one batch: one by one, the calls cost
+    more than the rays)."""
+    cos = np.cos(np.radians(VIEW_INCIDENCE_DEG))
+    facing = [np.flatnonzero(nrm @ v > cos) for v in directions]
     sc = model.scene()
-    if sc is not None:
-        offset = 0.002 * model.scale_mm
-        rays = np.hstack([pts[idx] + offset * v, np.broadcast_to(v, (len(idx), 3))])
-        t = sc.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
-        return idx[~np.isfinite(t)]
-    # a cloud model: an orthographic z-buffer on a grid of ~2 sample spacings
+    if sc is None:
+        return [_in_front(model, pts, idx, v) for idx, v in zip(facing, directions, strict=True)]
+    offset = 0.002 * model.scale_mm
+    rays = np.concatenate(
+        [
+            np.hstack([pts[idx] + offset * v, np.broadcast_to(v, (len(idx), 3))])
+            for idx, v in zip(facing, directions, strict=True)
+        ]
+    )
+    t = sc.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
+    free = np.split(~np.isfinite(t), np.cumsum([len(idx) for idx in facing])[:-1])
+    return [idx[f] for idx, f in zip(facing, free, strict=True)]
+
+
+def _in_front(model: Model, pts: np.ndarray, idx: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Of a cloud model's samples facing a far viewer along v, those in front: an
+    orthographic z-buffer on a grid of ~2 sample spacings."""
     cell = 2.0 * model.spacing_mm
     a = perpendicular(v)
     b = np.cross(v, a)
@@ -232,12 +247,12 @@ def model_views(model: Model, spacing: float) -> list[View]:
     key = ("views", round(spacing, 9))
     if key not in cache:
         pts, nrm = model.coverage_samples(spacing)
-        views = []
-        for v in fibonacci_sphere(N_VIEWS):
-            idx = visible_from(model, pts, nrm, v)
-            if len(idx) >= 5:
-                views.append(View(v, pts[idx], pts[idx].mean(axis=0)))
-        cache[key] = views
+        directions = fibonacci_sphere(N_VIEWS)
+        cache[key] = [
+            View(v, pts[idx], pts[idx].mean(axis=0))
+            for v, idx in zip(directions, visible_from(model, pts, nrm, directions), strict=True)
+            if len(idx) >= 5
+        ]
     return cache[key]
 
 

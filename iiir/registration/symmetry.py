@@ -157,8 +157,17 @@ def _floor_error(model: Model, T: np.ndarray, pts: np.ndarray) -> float:
     many times cheaper on a fine mesh (:meth:`~iiir.registration.model.Model.distance_floor`):
     a turned model lies far off its surface, and the exact distances of points far off the
     real bunny's 16,000 triangles are the costliest. Where it already decides a test, the
-    exact error is not needed."""
+    exact error is not needed. Minus infinity (it decides nothing) where the mesh has an
+    edge longer than ``FLOOR_EDGE_SHARE`` of the model's size, as a CAD mesh's long
+    triangles have: the bound would lie below zero almost everywhere."""
+    if model.mesh is None or model.longest_edge() > FLOOR_EDGE_SHARE * model.scale_mm:
+        return -np.inf
     return float(np.percentile(model.distance_floor(pts @ T[:3, :3].T + T[:3, 3]), 99.5))
+
+
+#: The symmetry search bounds the distances from below only for meshes whose edges are all
+#: shorter than this share of the model's size (:func:`_floor_error`).
+FLOOR_EDGE_SHARE = 0.05
 
 
 def model_symmetries(model: Model) -> Symmetries:
