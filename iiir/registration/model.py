@@ -124,7 +124,7 @@ class Model:
         return self.tree().query(points_in_model)[0]
 
     def distance_floor(self, points_in_model: np.ndarray) -> np.ndarray:
-        """A lower bound of :meth:`distance`, many times cheaper on a fine mesh: the distance to
+        """A lower bound of :meth:`distance`, cheaper than it far off a fine mesh: the distance to
         the nearest mesh vertex less the mesh's longest edge (every point of a triangle lies
         within its longest edge of each of its corners) and a hair for the single-precision
         geometry of :meth:`distance`; for a cloud, the distance itself."""

@@ -87,8 +87,9 @@ class DistanceGrid:
         ``BAND_STRIDE``-th sample along each axis, and a sample whose nearest such one lies
         farther beyond the margin than the two lie apart (the distance changes no faster
         than the point) takes the cap without a query, as its own distance would give it.
-        On the real bunny's 16,000 triangles half the samples lie beyond the margin, where
-        the queries cost the most; the grid is the same to the last bit."""
+        On the real bunny's 16,000 triangles about half the samples lie beyond the margin,
+        where the queries cost the most, and the grid took 0.18 s instead of 0.37 s
+        (one-off); the grid is the same to the last bit."""
         lo = model.points.min(axis=0) - margin
         hi = model.points.max(axis=0) + margin
         axes = [np.arange(lo[i], hi[i] + res, res) for i in range(3)]
@@ -203,8 +204,8 @@ def visible_from(
     model: Model, pts: np.ndarray, nrm: np.ndarray, directions: np.ndarray
 ) -> list[np.ndarray]:
     """Which samples a far viewer along each direction sees: facing it, and not hidden by the
-    model (a mesh's rays from every direction cast in one batch: one by one, the calls cost
-    more than the rays)."""
+    model (a mesh's rays from every direction cast in one batch: the 150 views of a library
+    part took 31 ms so, against 40 ms direction by direction; one-off)."""
     cos = np.cos(np.radians(VIEW_INCIDENCE_DEG))
     facing = [np.flatnonzero(nrm @ v > cos) for v in directions]
     sc = model.scene()

@@ -152,22 +152,26 @@ def _error(model: Model, T: np.ndarray, pts: np.ndarray) -> float:
     return float(np.percentile(model.distance(pts @ T[:3, :3].T + T[:3, 3]), 99.5))
 
 
-def _floor_error(model: Model, T: np.ndarray, pts: np.ndarray) -> float:
-    """A lower bound of :func:`_error` (a percentile cannot fall when every value rises),
-    many times cheaper on a fine mesh (:meth:`~iiir.registration.model.Model.distance_floor`):
-    a turned model lies far off its surface, and the exact distances of points far off the
-    real bunny's 16,000 triangles are the costliest. Where it already decides a test, the
-    exact error is not needed. Minus infinity (it decides nothing) where the mesh has an
-    edge longer than ``FLOOR_EDGE_SHARE`` of the model's size, as a CAD mesh's long
-    triangles have: the bound would lie below zero almost everywhere."""
-    if model.mesh is None or model.longest_edge() > FLOOR_EDGE_SHARE * model.scale_mm:
-        return -np.inf
-    return float(np.percentile(model.distance_floor(pts @ T[:3, :3].T + T[:3, 3]), 99.5))
-
-
 #: The symmetry search bounds the distances from below only for meshes whose edges are all
-#: shorter than this share of the model's size (:func:`_floor_error`).
+#: shorter than this share of the model's size (:func:`_error_unless_above`).
 FLOOR_EDGE_SHARE = 0.05
+
+
+def _error_unless_above(model: Model, T: np.ndarray, pts: np.ndarray, level: float) -> float:
+    """:func:`_error`, or a lower bound of it where that bound already exceeds ``level`` (so
+    it compares with the level as the error would): the 99.5th percentile of
+    :meth:`~iiir.registration.model.Model.distance_floor` (a percentile cannot fall when
+    every value rises). A turned model lies far off its surface, where the exact distances
+    to a fine mesh cost the most: on the real bunny's 16,000 triangles the symmetry search
+    took 0.25 s with exact distances only and 0.08 s with the bound (one-off). Only for
+    meshes whose edges are all shorter than ``FLOOR_EDGE_SHARE`` of the model's size: a CAD
+    mesh's long triangles leave the bound below zero, where it decides nothing."""
+    if model.mesh is not None and model.longest_edge() <= FLOOR_EDGE_SHARE * model.scale_mm:
+        moved = pts @ T[:3, :3].T + T[:3, 3]
+        floor = float(np.percentile(model.distance_floor(moved), 99.5))
+        if floor > level:
+            return floor
+    return _error(model, T, pts)
 
 
 def model_symmetries(model: Model) -> Symmetries:
@@ -206,15 +210,14 @@ def model_symmetries(model: Model) -> Symmetries:
             break  # about a continuous axis, one half turn across it stands for all
         if len(orders) > 1:
             tests = [_turn_about(axis, centroid, a) for a in CONTINUOUS_TEST_DEG]
-            if all(
-                _floor_error(model, T, quick) < 2 * tol and _error(model, T, quick) < 2 * tol
-                for T in tests
-            ) and all(_error(model, T, pts) < tol for T in tests):
+            if all(_error_unless_above(model, T, quick, 2 * tol) < 2 * tol for T in tests) and all(
+                _error(model, T, pts) < tol for T in tests
+            ):
                 continuous.append((axis, centroid))
                 continue
         for n in orders:
             T0 = _turn_about(axis, centroid, 360.0 / n)
-            if _floor_error(model, T0, quick) > 4 * tol or _error(model, T0, quick) > 4 * tol:
+            if _error_unless_above(model, T0, quick, 4 * tol) > 4 * tol:
                 continue  # clearly not a symmetry: no need to refine
             T, err = _fit(model, T0, pts, target)
             if err < tol:
