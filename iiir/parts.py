@@ -127,7 +127,7 @@ class Part:
 
     @functools.cached_property
     def _stable_poses(self) -> list[StablePose]:
-        poses = stable_poses(self.vertices, self.center_of_mass)
+        poses = stable_poses(self.vertices, self.center_of_mass, STABILITY_MARGIN_MM)
         if self.rest == "model":
             down = np.array([0.0, 0.0, -1.0])
             poses = [p for p in poses if np.dot(p.face_normal_in_model, down) > 1 - 1e-6]
@@ -157,11 +157,14 @@ def camera_position(target: np.ndarray, normal: np.ndarray, standoff_mm: float) 
     return np.asarray(target, dtype=float) + float(standoff_mm) * np.asarray(normal, dtype=float)
 
 
-def stable_poses(vertices: np.ndarray, center_of_mass: np.ndarray) -> list[StablePose]:
+def stable_poses(
+    vertices: np.ndarray, center_of_mass: np.ndarray, margin: float
+) -> list[StablePose]:
     """Statically stable resting faces: faces of the convex hull under the centre of mass.
 
     Coplanar hull facets are merged into one face; a face is stable when the
-    centre of mass projects inside it by at least ``STABILITY_MARGIN_MM``.
+    centre of mass projects inside it by at least ``margin``, in the vertices'
+    units (``STABILITY_MARGIN_MM`` for a part, whose units are millimetres).
     Sorted by face area, largest first.
     """
     hull = ConvexHull(vertices)
@@ -170,17 +173,14 @@ def stable_poses(vertices: np.ndarray, center_of_mass: np.ndarray) -> list[Stabl
         key = tuple(np.round(eq, 6))
         faces.setdefault(key, []).extend(simplex.tolist())
     poses = []
-    for key, idx in _may_hold(vertices, center_of_mass, faces):
+    for key, idx in _may_hold(vertices, center_of_mass, faces, margin):
         normal = np.array(key[:3]) / np.linalg.norm(key[:3])
         pts = vertices[np.unique(idx)]
         # the centre of mass can project inside the face by the margin only within the
         # face's bounding circle (most facets of a curved hull fail here, at no hull's cost)
         centre = pts.mean(axis=0)
         across = (center_of_mass - centre) - ((center_of_mass - centre) @ normal) * normal
-        if (
-            np.linalg.norm(across) + STABILITY_MARGIN_MM
-            > np.linalg.norm(pts - centre, axis=1).max()
-        ):
+        if np.linalg.norm(across) + margin > np.linalg.norm(pts - centre, axis=1).max():
             continue
         rot, _ = Rotation.align_vectors([[0.0, 0.0, -1.0]], [normal])
         R = rot.as_matrix()
@@ -191,7 +191,7 @@ def stable_poses(vertices: np.ndarray, center_of_mass: np.ndarray) -> list[Stabl
         face_hull = ConvexHull(pts2)
         # inside-distance of the centre of mass: min over edges of -(a x + b y + c)
         inside = -(face_hull.equations[:, :2] @ com2 + face_hull.equations[:, 2])
-        if inside.min() < STABILITY_MARGIN_MM:
+        if inside.min() < margin:
             continue
         lift = -np.min(vertices @ R.T, axis=0)[2]
         T = make_transform(R, [-com2[0], -com2[1], lift])
@@ -200,7 +200,12 @@ def stable_poses(vertices: np.ndarray, center_of_mass: np.ndarray) -> list[Stabl
     return poses
 
 
-def _may_hold(vertices: np.ndarray, center_of_mass: np.ndarray, faces: dict[tuple, list[int]]):
+def _may_hold(
+    vertices: np.ndarray,
+    center_of_mass: np.ndarray,
+    faces: dict[tuple, list[int]],
+    margin: float,
+):
     """The hull's faces, in order, less the single facets that clearly fail
     :func:`stable_poses`' bounding-circle test (all at once: a curved hull, the real bunny's,
     has thousands of facets, and one by one they took 0.17 s; one-off). A facet that
@@ -217,8 +222,8 @@ def _may_hold(vertices: np.ndarray, center_of_mass: np.ndarray, faces: dict[tupl
         across = np.linalg.norm(d - np.sum(d * normal, axis=1, keepdims=True) * normal, axis=1)
         radius = np.linalg.norm(P - centre[:, None], axis=2).max(axis=1)
         # a hair of slack for the rounding of these sums, which the test's own may not share
-        slack = 1e-9 * (radius + across + STABILITY_MARGIN_MM)
-        fails = across + STABILITY_MARGIN_MM > radius + slack
+        slack = 1e-9 * (radius + across + margin)
+        fails = across + margin > radius + slack
         drop = {k for k, f in zip(single, fails, strict=True) if f}
         items = [item for k, item in enumerate(items) if k not in drop]
     return items

@@ -51,10 +51,10 @@ def test_the_plate_has_the_papers_normal_and_mark_when_resting():
 
 
 def test_a_box_resting_anyhow_has_six_stable_faces():
-    from iiir.parts import stable_poses
+    from iiir.parts import STABILITY_MARGIN_MM, stable_poses
 
     V, _, _ = shapes.build_part("box")
-    assert len(stable_poses(V, V.mean(axis=0))) == 6
+    assert len(stable_poses(V, V.mean(axis=0), STABILITY_MARGIN_MM)) == 6
 
 
 def test_the_faces_dropped_unexamined_all_fail_the_bounding_circle(rng):
@@ -69,7 +69,7 @@ def test_the_faces_dropped_unexamined_all_fail_the_bounding_circle(rng):
         faces: dict[tuple, list[int]] = {}
         for simplex, eq in zip(hull.simplices, hull.equations, strict=True):
             faces.setdefault(tuple(np.round(eq, 6)), []).extend(simplex.tolist())
-        kept = [key for key, _ in _may_hold(P, com, faces)]
+        kept = [key for key, _ in _may_hold(P, com, faces, STABILITY_MARGIN_MM)]
         assert kept == [key for key in faces if key in set(kept)]  # in order
         for key, idx in faces.items():
             pts = P[np.unique(idx)]

@@ -1008,6 +1008,32 @@ def test_the_table_left_in_a_scan_is_the_parts_support_not_a_misfit(models):
     assert register(model, clean.points_in_scanner).support == {}
 
 
+def test_a_model_in_metres_rests_on_the_same_faces_and_its_table_is_found():
+    """A model that is not a library part has no units given: its resting faces' margin is a
+    share of its size, so the plate's and the bunny's mesh in metres rest on the faces they
+    rest on in millimetres. With a margin of 1 whatever the units, the plate in metres had
+    none, and its scan with the table left in it failed ("only 72.1 % of the scan lies on
+    the model"); now it is ok, with the support and pose it has in millimetres."""
+    from iiir.datasets import load_bunny
+
+    part, scan, _ = _on_table("plate", 0, 1.0)
+    bunny = load_bunny("bun000")
+    for V, F in ((part.vertices, part.triangles), (bunny.mesh_vertices, bunny.mesh_triangles)):
+        mm, m = Model.from_mesh("mm", V, F), Model.from_mesh("m", V / 1000.0, F)
+        normals = [np.array([p.face_normal_in_model for p in x.stable_poses()]) for x in (mm, m)]
+        assert len(normals[0]) >= 5
+        np.testing.assert_allclose(normals[0], normals[1], atol=1e-9)
+    mm = Model.from_mesh("plate", part.vertices, part.triangles)
+    m = Model.from_mesh("plate", part.vertices / 1000.0, part.triangles)
+    a = register(mm, scan.points_in_scanner, seed=1)
+    b = register(m, scan.points_in_scanner / 1000.0, seed=1)
+    assert a.status == b.status == "ok", (a.reason, b.reason)
+    assert b.support["share"] == pytest.approx(a.support["share"], abs=0.01)
+    s = np.diag([1000.0] * 3 + [1.0])
+    e = pose_errors(s @ b.model2scanner @ np.linalg.inv(s), a.model2scanner, mm)
+    assert e["rotation_deg"] < 0.1 and e["translation_mm"] < 0.1, e
+
+
 def test_the_support_plane_is_found_again_the_same_and_within_its_noise():
     """A tilted plane of 1,500 points with 1 mm noise among 1,000 points of clutter: the plane
     comes back within the noise's bound (its normal's std over 1,500 points of a 100 mm patch

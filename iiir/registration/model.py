@@ -23,6 +23,13 @@ from .native import quiet_open3d
 
 #: Point-cloud file types a model or a scan may come in.
 CLOUD_EXTENSIONS = (".pcd", ".xyz", ".xyzn", ".pts")
+#: A model that is not a library part comes in units nobody gave: a resting face is stable when
+#: the centre of mass projects inside it by this share of the model's size (the bounding box's
+#: diagonal), 1.0 mm of the 249 mm bunny, where a part's margin is its 1 mm
+#: (``STABILITY_MARGIN_MM``). With 1 mm whatever the units, a model in metres had no stable
+#: faces, and its scan's table was not found (one-off: the plate, box, notched block and
+#: bracket on a table, all ok in millimetres, failed in metres).
+STABILITY_MARGIN_SHARE = 0.004
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,11 +168,14 @@ class Model:
         return np.sum((points_in_model - self.points[idx]) * self.normals[idx], axis=1)
 
     def stable_poses(self):
+        """The ways the model can rest on a plane: a library part's own, else those of its
+        samples' hull with a margin of ``STABILITY_MARGIN_SHARE`` of its size (cached)."""
         if self.part is not None:
             return self.part.stable_poses()
         c = self.cache()
         if "stable_poses" not in c:
-            c["stable_poses"] = stable_poses(self.points, self.centroid)
+            margin = STABILITY_MARGIN_SHARE * self.scale_mm
+            c["stable_poses"] = stable_poses(self.points, self.centroid, margin)
         return c["stable_poses"]
 
     def o3d_cloud(self) -> o3d.geometry.PointCloud:
