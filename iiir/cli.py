@@ -226,7 +226,9 @@ def _cmd_register(args: argparse.Namespace) -> int:
         viewpoint=_viewpoint_option(args.viewpoint, cell, scan.points_in_scanner),
         noise_mm=_noise_option(args.noise, cell),
     )
-    _emit(result.to_dict(), args.out, warn=True)
+    out = result.to_dict()
+    out["scan"] = {**out["scan"], "points_nan": scan.points_nan}
+    _emit(out, args.out, warn=True)
     return EXIT_OK if result.status == "ok" else EXIT_NOT_OK
 
 

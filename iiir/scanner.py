@@ -109,6 +109,8 @@ class Scan:
     model2scanner: np.ndarray | None = None  # the truth, for twin scans
     model2belt: np.ndarray | None = None
     placement: dict[str, Any] | None = None
+    #: rows of the file that were NaN in all three coordinates (left out: see read_scan)
+    points_nan: int = 0
 
     def __len__(self) -> int:
         return len(self.points_in_scanner)
@@ -154,8 +156,10 @@ def truth_path_for(scan_path: str | Path) -> Path:
 def read_scan(path: str | Path) -> Scan:
     """Read a scan (PLY, PCD or XYZ; mm, scanner frame) and its truth file if one lies beside it.
 
-    Raises ``ValueError`` for an unknown extension, an unreadable or empty file,
-    or NaN/inf coordinates.
+    A row that is NaN in all three coordinates is a pixel without a return (how an organized
+    cloud of a depth camera, a PCL ``is_dense 0`` file, marks one): it is left out and
+    counted (``Scan.points_nan``). Raises ``ValueError`` for an unknown extension, an
+    unreadable or empty file, or other NaN or inf coordinates.
     """
     p = Path(path)
     if p.suffix.lower() not in SCAN_EXTENSIONS:
@@ -167,13 +171,13 @@ def read_scan(path: str | Path) -> Scan:
     with quiet_open3d():
         pcd = o3d.io.read_point_cloud(str(p), remove_nan_points=False, remove_infinite_points=False)
     pts = np.asarray(pcd.points)
-    if len(pts) == 0:
+    blank = np.all(np.isnan(pts), axis=1)
+    if len(pts) == 0 or blank.all():
         raise ValueError(f"scan {p} is unreadable or holds no points")
-    check_points(pts, f"scan {p}")
+    pts = check_points(pts[~blank], f"scan {p} (its rows that are not NaN throughout)")
     truth = truth_path_for(p)
-    if truth.is_file():
-        return Scan(pts.copy(), **_read_truth(truth))
-    return Scan(pts.copy())
+    extra = _read_truth(truth) if truth.is_file() else {}
+    return Scan(pts.copy(), **extra, points_nan=int(blank.sum()))
 
 
 def _read_truth(path: Path) -> dict[str, Any]:

@@ -70,6 +70,29 @@ def test_register_ok_exits_0_and_writes_the_documented_json(
     assert e["rotation_deg"] < 0.6 and e["translation_mm"] < 0.6
 
 
+def test_register_an_organized_cloud_leaves_its_nan_pixels_out(plate_scan, tmp_path):
+    """The plate's scan written as an organized cloud, with every third row a pixel without a
+    return (NaN throughout): registered as the scan itself is, the NaN rows counted."""
+    import open3d as o3d
+
+    pts = np.asarray(o3d.io.read_point_cloud(str(plate_scan)).points)
+    rows = np.insert(pts, np.arange(0, len(pts), 3), np.nan, axis=0)
+    organized = tmp_path / "organized.pcd"
+    o3d.io.write_point_cloud(
+        str(organized), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rows))
+    )
+    results = []
+    for path in (plate_scan, organized):
+        out = tmp_path / f"{path.stem}.json"
+        assert run(["register", "plate", str(path), "--seed", "1", "--out", str(out)]) == 0
+        results.append(json.loads(out.read_text()))
+    assert results[1]["scan"]["points_nan"] == len(rows) - len(pts) > 0
+    assert results[0]["scan"]["points_nan"] == 0
+    assert results[1]["scan"]["points_given"] == len(pts)
+    # the PCD holds single precision: the pose agrees to far below the noise, not to the bit
+    np.testing.assert_allclose(results[1]["model2scanner"], results[0]["model2scanner"], atol=1e-3)
+
+
 def test_register_the_wrong_part_exits_1_with_json(plate_scan, tmp_path):
     out = tmp_path / "reg.json"
     assert run(["register", "housing", str(plate_scan), "--out", str(out)]) == 1

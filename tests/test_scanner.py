@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import open3d as o3d
 import pytest
 
 from iiir.frames import apply_transform, invert_transform
@@ -73,3 +74,21 @@ def test_bad_scan_files(tmp_path):
     nan.write_text("1 2 3\nnan 2 3\n")
     with pytest.raises(ValueError, match="NaN"):
         read_scan(nan)
+    nan.write_text("nan nan nan\n" * 3)
+    with pytest.raises(ValueError, match="no points"):
+        read_scan(nan)
+
+
+def test_an_organized_clouds_pixels_without_a_return_are_left_out_and_counted(tmp_path):
+    """A depth camera's organized cloud marks a pixel without a return by a point NaN in all
+    three coordinates (PCL's is_dense 0): those rows are left out and counted, the others
+    read as they are."""
+    rng = np.random.default_rng(3)
+    pts = rng.normal(0.0, 50.0, (40, 3)) + [0.0, 0.0, 600.0]
+    rows = np.vstack([pts[:10], np.full((7, 3), np.nan), pts[10:], np.full((2, 3), np.nan)])
+    path = tmp_path / "organized.pcd"
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rows))
+    assert o3d.io.write_point_cloud(str(path), cloud, write_ascii=True)
+    scan = read_scan(path)
+    assert scan.points_nan == 9
+    np.testing.assert_allclose(scan.points_in_scanner, pts, atol=1e-9)
