@@ -207,23 +207,33 @@ def _may_hold(
     margin: float,
 ):
     """The hull's faces, in order, less the single facets that clearly fail
-    :func:`stable_poses`' bounding-circle test (all at once: a curved hull, the real bunny's,
-    has thousands of facets, and one by one they took 0.17 s; one-off). A facet that
-    comes within a hair of passing is kept for that test itself, so the faces that pass are
-    the same ones."""
+    :func:`stable_poses`' test: the centre of mass, projected along the face's normal, lies
+    inside the triangle by less than the margin (each edge's distance, all facets at once:
+    a curved hull, the real bunny's, has thousands of facets, and one by one they took
+    0.17 s; one-off). A facet that comes within a hair of passing is kept for the test
+    itself, so the faces that pass are the same ones."""
     items = list(faces.items())
     single = [k for k, (_, idx) in enumerate(items) if len(idx) == 3]
     if single:
         keys = np.array([items[k][0][:3] for k in single])
         normal = keys / np.linalg.norm(keys, axis=1, keepdims=True)
-        P = vertices[np.sort([items[k][1] for k in single], axis=1)]
-        centre = P.mean(axis=1)
-        d = center_of_mass - centre
-        across = np.linalg.norm(d - np.sum(d * normal, axis=1, keepdims=True) * normal, axis=1)
-        radius = np.linalg.norm(P - centre[:, None], axis=2).max(axis=1)
-        # a hair of slack for the rounding of these sums, which the test's own may not share
-        slack = 1e-9 * (radius + across + margin)
-        fails = across + margin > radius + slack
+
+        def flat(x):  # along the normals onto their planes, as the face-by-face test projects
+            return x - np.sum(x * normal[:, None], axis=-1, keepdims=True) * normal[:, None]
+
+        P = flat(vertices[np.sort([items[k][1] for k in single], axis=1)])
+        q = flat(np.broadcast_to(center_of_mass, (len(single), 1, 3)))
+        inside = np.full(len(single), np.inf)
+        with np.errstate(invalid="ignore", divide="ignore"):  # a sliver's NaN is kept
+            for i in range(3):
+                a, b, c = P[:, i], P[:, (i + 1) % 3], P[:, (i + 2) % 3]
+                e = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
+                m = (c - a) - np.sum((c - a) * e, axis=1, keepdims=True) * e  # toward c
+                m /= np.linalg.norm(m, axis=1, keepdims=True)
+                inside = np.minimum(inside, np.sum((q[:, 0] - a) * m, axis=1))
+            size = np.linalg.norm(P - P.mean(axis=1, keepdims=True), axis=2).max(axis=1)
+            # a hair of slack for the rounding of these sums, which the test's own may not share
+            fails = inside < margin - 1e-9 * (size + abs(margin))
         drop = {k for k, f in zip(single, fails, strict=True) if f}
         items = [item for k, item in enumerate(items) if k not in drop]
     return items

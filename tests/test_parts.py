@@ -57,29 +57,35 @@ def test_a_box_resting_anyhow_has_six_stable_faces():
     assert len(stable_poses(V, V.mean(axis=0), STABILITY_MARGIN_MM)) == 6
 
 
-def test_the_faces_dropped_unexamined_all_fail_the_bounding_circle(rng):
+def test_the_faces_dropped_unexamined_all_fail_the_face_by_face_test(rng, monkeypatch):
     """The single facets of a curved hull that the stable-pose search drops all at once are
-    ones that its own bounding-circle test, face by face, rejects: none that passes it."""
-    from iiir.parts import STABILITY_MARGIN_MM, _may_hold
+    ones that its own test, face by face, rejects: with every face tested one by one, the
+    same stable poses come out, bit for bit (random hulls at four scales, three margins)."""
+    from iiir import parts
 
-    for scale in (1.0, 3.0, 10.0):
+    def rows(poses):
+        return [
+            (p.model2rest.tobytes(), p.face_normal_in_model.tobytes(), p.area_mm2) for p in poses
+        ]
+
+    dropped = 0
+    for scale in (0.001, 1.0, 3.0, 100.0):
         P = rng.normal(size=(2000, 3)) * np.array([30.0, 20.0, 8.0]) * scale
         com = P.mean(axis=0) + rng.normal(0.0, 0.5 * scale, 3)
+        for margin in (0.0, 0.3 * scale, 1.0 * scale):
+            fast = parts.stable_poses(P, com, margin)
+            with monkeypatch.context() as m:
+                m.setattr(parts, "_may_hold", lambda V, c, faces, margin: list(faces.items()))
+                one_by_one = parts.stable_poses(P, com, margin)
+            assert rows(fast) == rows(one_by_one) and len(fast) >= 1, (scale, margin)
         hull = ConvexHull(P)
         faces: dict[tuple, list[int]] = {}
         for simplex, eq in zip(hull.simplices, hull.equations, strict=True):
             faces.setdefault(tuple(np.round(eq, 6)), []).extend(simplex.tolist())
-        kept = [key for key, _ in _may_hold(P, com, faces, STABILITY_MARGIN_MM)]
+        kept = [key for key, _ in parts._may_hold(P, com, faces, 0.3 * scale)]
         assert kept == [key for key in faces if key in set(kept)]  # in order
-        for key, idx in faces.items():
-            pts = P[np.unique(idx)]
-            normal = np.array(key[:3]) / np.linalg.norm(key[:3])
-            d = com - pts.mean(axis=0)
-            across = np.linalg.norm(d - (d @ normal) * normal)
-            passes = across + STABILITY_MARGIN_MM <= np.linalg.norm(pts - pts.mean(0), axis=1).max()
-            if passes:
-                assert key in kept
-        assert len(kept) < len(faces)  # it does drop some
+        dropped += len(faces) - len(kept)
+    assert dropped > 0  # it does drop some
 
 
 def _write_part(tmp_path, spec, mesh_src="box"):
