@@ -8,6 +8,10 @@
     to ``figures/`` at the repository root for full runs and to
     ``build/figures-fast/`` in fast mode, so a test run never overwrites the
     committed record of the full run.
+``IIIR_CACHE_DIR``
+    Where a registration model's preparation is kept between processes
+    (:mod:`iiir.registration.prepared`). Defaults to ``iiir/models`` under
+    ``XDG_CACHE_HOME`` (else ``~/.cache``); ``off`` keeps nothing on disk.
 """
 
 from __future__ import annotations
@@ -41,3 +45,15 @@ def figures_dir() -> Path:
         path = REPO_ROOT / "figures"
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def model_cache_dir() -> Path | None:
+    """The folder a model's preparation is kept in between processes, or None when
+    ``IIIR_CACHE_DIR`` is ``off`` (not created here)."""
+    env = os.environ.get("IIIR_CACHE_DIR", "").strip()
+    if env.lower() == "off":
+        return None
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME", "").strip() or Path.home() / ".cache"
+    return Path(base) / "iiir" / "models"

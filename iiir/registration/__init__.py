@@ -5,6 +5,7 @@ One file a concern:
 | module | what |
 |---|---|
 | ``model`` | the model (samples, normals, mesh) and its caches; ``load_model`` |
+| ``prepared`` | a model's preparation kept on disk between processes |
 | ``scanstats`` | what a scan says of itself: spacing, noise, outliers, viewpoint |
 | ``steps`` | Open3D building blocks: cleaning, FPFH, RANSAC (the paper), FGR, ICP |
 | ``search`` | the view search and the belt prior on distance fields |

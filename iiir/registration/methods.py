@@ -37,6 +37,7 @@ from ..frames import (
     invert_transform,
     make_transform,
 )
+from . import prepared
 from .model import Model, scan_tree
 from .native import quiet_open3d
 from .result import RegistrationResult
@@ -577,6 +578,7 @@ def register(
     method = method or default_method(belt2scanner)
     pts, given = _check_inputs(model, scan_points, method, voxel_size, belt2scanner, noise_mm)
     start = time.perf_counter()
+    prepared.attach(model)  # what an earlier process worked out from the model alone
     with quiet_open3d() as messages:
         voxel = voxel_size or auto_voxel(model, scan_spacing(pts))
         clean = clean_scan(pts, voxel)
@@ -606,6 +608,7 @@ def register(
             if found is not None:
                 info = {"points": found[None], "source": FROM_GRID}
                 result, view_info = _solve(replace(pr, viewpoint=found[None]), method, sym, info)
+    prepared.store(model)
     seconds = time.perf_counter() - start
     extra = {
         "symmetries": sym.to_dict(),
