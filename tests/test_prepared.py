@@ -125,6 +125,24 @@ def test_off_or_a_folder_that_cannot_be_written_keeps_nothing(tmp_path, monkeypa
     assert blocked.is_file() and list(tmp_path.iterdir()) == [blocked]
 
 
+def test_a_file_keeps_a_few_voxels_grids_at_most(tmp_path, monkeypatch, scans):
+    """Scans registered at five voxel sizes: the file keeps the grids and views of the first
+    ``MAX_KEPT`` (it stays a few MB and is written a few times at most); a new process reads
+    those and works out the others again, with the same results."""
+    monkeypatch.setenv("IIIR_CACHE_DIR", str(tmp_path))
+    depth, _ = scans
+    model = _bracket()
+    voxels = [model.scale_mm / n for n in (40, 36, 32, 28, 24)]
+    first = [register(model, depth.points, voxel_size=v, seed=1) for v in voxels]
+    (path,) = tmp_path.glob("*.pkl")
+    with open(path, "rb") as f:
+        names = [k[0] for k in pickle.load(f) if isinstance(k, tuple)]
+    assert names.count("grid") == names.count("views") == prepared.MAX_KEPT < len(voxels)
+    again = _bracket()
+    for v, a in zip(voxels, first, strict=True):
+        _same(a, register(again, depth.points, voxel_size=v, seed=1))
+
+
 def test_files_of_other_code_are_removed_and_other_files_are_left(tmp_path, monkeypatch, scans):
     """When a file is written, the files that another version of the code wrote go (this
     code can never read them); a file whose name this module never writes stays."""

@@ -1,8 +1,8 @@
 """A model's preparation kept on disk, so that a new process does not work it out again.
 
 What the first registration against a model works out from the model alone
-(its distance grid, views, symmetries, stable poses, near-symmetric turns and
-the belt sweep's table) is paid again by every ``iiir register`` call, each a
+(its distance grid, views, symmetries, stable poses and near-symmetric
+turns) is paid again by every ``iiir register`` call, each a
 new process: without this file, 0.45 s of the real bunny's first
 registration and about 0.15 s of a library part's (one-off). It is kept in
 :func:`iiir.config.model_cache_dir` (``IIIR_CACHE_DIR``), one file per
@@ -30,6 +30,7 @@ import os
 import pickle
 import re
 import tempfile
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -44,29 +45,25 @@ from .model import Model
 FORMAT = b"iiir model preparation 1"
 #: The entries of a model's cache that are kept (by name; a tuple key's first item): each
 #: is worked out from the model alone, and costs more than reading it.
-KEPT = frozenset(
-    {
-        "belt sweep",
-        "grid",
-        "near_twins",
-        "stable_poses",
-        "symmetries",
-        "view samples",
-        "views",
-    }
-)
+KEPT = frozenset({"grid", "near_twins", "stable_poses", "symmetries", "views"})
+#: At most this many entries of one name are kept (a grid or views for each voxel the scans
+#: gave): a model's file stays a few MB (the bunny's 4.7 MB with one voxel) and is written
+#: again a few times at most. Entries drawn per registration seed (the views' and the belt
+#: sweep's random samples, 3 to 8 ms each) are not kept: a study of many seeds would add
+#: one to the file with each scan.
+MAX_KEPT = 3
 #: A file this module writes: the code's digest (16 hex digits), then the model's.
 _NAME = re.compile(r"[0-9a-f]{16}-[0-9a-f]{64}\.pkl")
 #: Where the model's cache says which file it was read from (and what that file held).
 _DISK = "prepared on disk"
 
 
-def _frozen(value: Any) -> bool:
-    return isinstance(value, np.ndarray) and not value.flags.writeable
+def _name(key: Any) -> str:
+    return key if isinstance(key, str) else key[0]
 
 
 def _kept(key: Any) -> bool:
-    return (key if isinstance(key, str) else key[0]) in KEPT
+    return _name(key) in KEPT
 
 
 @functools.cache
@@ -102,18 +99,9 @@ def _read(path: Path) -> dict:
     try:
         with open(path, "rb") as f:
             entries = pickle.load(f)
-    except FileNotFoundError:
+    except Exception:  # noqa: BLE001 - a file missing or unreadable is worked out afresh
         return {}
-    except Exception:  # noqa: BLE001 - a cache that cannot be read is worked out afresh
-        return {}
-    if not isinstance(entries, dict):
-        return {}
-    # arrays are kept read-only where they were made so (pickling forgets the flag)
-    for key, (value, frozen) in list(entries.items()):
-        if frozen:
-            value.setflags(write=False)
-        entries[key] = value
-    return entries
+    return entries if isinstance(entries, dict) else {}
 
 
 def attach(model: Model) -> None:
@@ -134,8 +122,9 @@ def attach(model: Model) -> None:
 
 def store(model: Model) -> None:
     """Write the model's file again when this process has worked out entries it lacked: the
-    file's entries and these, written to a temporary file that then replaces it (another
-    process reads the old file or the new one, never half of one)."""
+    file's entries and these (``MAX_KEPT`` of a name at most), written to a temporary file
+    that then replaces it (another process reads the old file or the new one, never half of
+    one)."""
     c = model.cache()
     disk = c.get(_DISK)
     if not disk:
@@ -145,8 +134,16 @@ def store(model: Model) -> None:
     if kept <= known:
         return
     c[_DISK] = (path, kept)
-    entries = {**_read(path), **{k: c[k] for k in kept}}  # what another process added, too
-    entries = {k: (v, _frozen(v)) for k, v in entries.items()}
+    entries = _read(path)  # with what another process added
+    count = Counter(_name(k) for k in entries)
+    added = False
+    for k in sorted(kept - entries.keys(), key=repr):
+        if count[_name(k)] < MAX_KEPT:
+            entries[k] = c[k]
+            count[_name(k)] += 1
+            added = True
+    if not added:
+        return
     tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
