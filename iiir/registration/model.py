@@ -3,7 +3,8 @@
 A model is built once per CAD file and reused for every scan: its exact
 distance field (Open3D's ``RaycastingScene``), a coarse distance grid for the
 global searches, the surface seen from a sphere of view directions, and its
-own symmetries are computed on first use and kept.
+own symmetries are computed on first use and kept (and, between processes, on
+disk: :mod:`iiir.registration.prepared`).
 """
 
 from __future__ import annotations

@@ -3,8 +3,9 @@
 What the first registration against a model works out from the model alone
 (its distance grid, views, symmetries, stable poses and near-symmetric
 turns) is paid again by every ``iiir register`` call, each a
-new process: without this file, 0.45 s of the real bunny's first
-registration and about 0.15 s of a library part's (one-off). It is kept in
+new process: without this file, about 0.4 s of the real bunny's first
+registration (0.78 against 0.36 s) and 0.15 s of a library part's (0.46
+against 0.30 s, the median of the 6 from a depth scan; one-off). It is kept in
 :func:`iiir.config.model_cache_dir` (``IIIR_CACHE_DIR``), one file per
 model, named by digests of
 
