@@ -177,7 +177,7 @@ def stable_poses(
         normal = np.array(key[:3]) / np.linalg.norm(key[:3])
         pts = vertices[np.unique(idx)]
         # the centre of mass can project inside the face by the margin only within the
-        # face's bounding circle (most facets of a curved hull fail here, at no hull's cost)
+        # face's bounding circle (a merged face's first test: _may_hold tests single facets)
         centre = pts.mean(axis=0)
         across = (center_of_mass - centre) - ((center_of_mass - centre) @ normal) * normal
         if np.linalg.norm(across) + margin > np.linalg.norm(pts - centre, axis=1).max():

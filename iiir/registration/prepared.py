@@ -5,7 +5,8 @@ What the first registration against a model works out from the model alone
 turns) is paid again by every ``iiir register`` call, each a
 new process: without this file, about 0.4 s of the real bunny's first
 registration (0.78 against 0.36 s) and 0.15 s of a library part's (0.46
-against 0.30 s, the median of the 6 from a depth scan; one-off). It is kept in
+against 0.30 s, the median of the 6 from a depth scan; one-off;
+``benchmarks/bench_first_registration.py`` measures it against the reference). It is kept in
 :func:`iiir.config.model_cache_dir` (``IIIR_CACHE_DIR``), one file per
 model, named by digests of
 
@@ -81,9 +82,8 @@ def _code_digest() -> bytes:
 
 
 def model_digest(model: Model) -> str:
-    """The name of the model's file: a digest of its content and of the code
-    (:func:`_code_digest`)."""
-    h = hashlib.sha256(_code_digest())
+    """A digest of the model's content (its file's name follows the code's digest)."""
+    h = hashlib.sha256()
     arrays = [model.points, model.normals, *(model.mesh or ())]
     if model.part is not None:
         arrays += [model.part.vertices, model.part.triangles]
