@@ -174,7 +174,9 @@ def read_scan(path: str | Path) -> Scan:
     blank = np.all(np.isnan(pts), axis=1)
     if len(pts) == 0 or blank.all():
         raise ValueError(f"scan {p} is unreadable or holds no points")
-    pts = check_points(pts[~blank], f"scan {p} (its rows that are not NaN throughout)")
+    # checked with the blank rows in place, so that an error names the file's own row
+    check_points(np.where(blank[:, None], 0.0, pts), f"scan {p}")
+    pts = pts[~blank]
     truth = truth_path_for(p)
     extra = _read_truth(truth) if truth.is_file() else {}
     return Scan(pts.copy(), **extra, points_nan=int(blank.sum()))

@@ -77,6 +77,9 @@ def test_bad_scan_files(tmp_path):
     nan.write_text("nan nan nan\n" * 3)
     with pytest.raises(ValueError, match="no points"):
         read_scan(nan)
+    nan.write_text("nan nan nan\n1 2 3\nnan nan nan\n1 nan 3\n")  # the file's row 3
+    with pytest.raises(ValueError, match=r"NaN or inf \(first at row 3\)"):
+        read_scan(nan)
 
 
 def test_an_organized_clouds_pixels_without_a_return_are_left_out_and_counted(tmp_path):
