@@ -125,6 +125,13 @@ TWIN_ROUNDS = 2
 #: 482 such twins) none that ended within an evidence of 1 of the best had more than 1.72
 #: after its first fit; the bunny's have about 7.
 HOPELESS_TWIN_EVIDENCE = 10 * CLOSE_EVIDENCE
+#: A contender's first surface fit is cut short, and the hopeless test above asked at once,
+#: where its residuals' std is still above this many times the scan's noise after
+#: ``GIVE_UP_AFTER`` iterations. Of the contenders and twins of 50 scans (the real bunny and
+#: its crops 8, depth-camera twin 24, stereo twin 18; one-off), those that ended within an
+#: evidence of 1 of the best had at most 12.8 times the noise by then; the hopeless ones of
+#: the real bunny 20 to 130 times it (their evidence 6.5 and more).
+GIVE_UP_NOISE = 30.0
 
 
 @dataclass(frozen=True)
@@ -287,10 +294,12 @@ def refine(pr: Problem, T: np.ndarray, go_on=None) -> np.ndarray:
     """A contender's refinement: the exact-surface refinement for mesh models, on
     ``CONTENDER_POINTS`` of the scan and to ``LOOSE_SHARE`` of the noise (enough to rank
     contenders; the best is finished in :func:`settle`), fine ICP otherwise. ``go_on`` (mesh
-    models) may stop it after its first surface fit
+    models) may stop it after its first surface fit, and is asked early where that fit's
+    residuals stay above ``GIVE_UP_NOISE`` times the scan's noise
     (:func:`~iiir.registration.surface.refine_surface`)."""
     if pr.model.mesh is None:
         return refine_icp(pr.model, pr.scan, T, pr.voxel, (0.5, 0.25), 30)
+    noise = pr.stats.noise_mm if pr.noise_mm is None else pr.noise_mm
     return refine_surface(
         pr.model,
         pr.scan,
@@ -299,6 +308,7 @@ def refine(pr: Problem, T: np.ndarray, go_on=None) -> np.ndarray:
         go_on=go_on,
         max_points=CONTENDER_POINTS,
         converged_share=LOOSE_SHARE,
+        give_up_mm=GIVE_UP_NOISE * noise,
     )[0]
 
 

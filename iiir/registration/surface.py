@@ -30,6 +30,9 @@ WEAK_EIGEN = 0.02
 CONVERGED_SHARE = 0.005
 #: The first fit, which the outline or the final fit takes over, stops at this share.
 LOOSE_SHARE = 0.05
+#: A first fit that may give up (see :func:`refine_surface`) is judged after this many
+#: iterations.
+GIVE_UP_AFTER = 3
 
 
 class SurfaceObjective:
@@ -50,6 +53,15 @@ class SurfaceObjective:
     def linearise(self, T: np.ndarray):
         """(H, g, sigma) at pose T: the normal matrix and gradient over (w [rad], v [mm]),
         and the noise std estimated robustly from the ray residuals (the last pose's kept)."""
+        return self._at(T)[:3]
+
+    def curvature(self, T: np.ndarray) -> np.ndarray:
+        """The robust cost's own second derivative at pose T over (w, v): the normal matrix
+        with each point weighted by the Tukey loss's psi' instead of its weight psi / r
+        (see :func:`_solve`)."""
+        return self._at(T)[3]
+
+    def _at(self, T: np.ndarray):
         key = np.asarray(T, dtype=float).tobytes()
         if self._last is None or self._last[0] != key:
             self._last = (key, self._linearise(T))
@@ -67,12 +79,13 @@ class SurfaceObjective:
         cos_in = np.einsum("ij,ij->i", n, self.dirs)
         seen = np.flatnonzero(np.isfinite(t_mod) & (cos_in < -_MAX_INCIDENCE_COS))
         if not len(seen):
-            return np.zeros((6, 6)), np.zeros(6), 1.0
+            return np.zeros((6, 6)), np.zeros(6), 1.0, np.zeros((6, 6))
         r = self.t_obs[seen] - t_mod[seen]
         sigma = max(1.4826 * float(np.median(np.abs(r))), 1e-4 * model.scale_mm)
         inl = np.abs(r) < 3 * sigma
         idx, r = seen[inl], r[inl]
-        w = (1 - (r / (3 * sigma)) ** 2) ** 2 / sigma**2
+        u = (r / (3 * sigma)) ** 2
+        w = (1 - u) ** 2 / sigma**2
         n = n[idx]
         a = self.viewpoint - centre + self.dirs[idx] * t_mod[idx, None]  # hit point - centre
         J = np.empty((len(idx), 6))
@@ -80,7 +93,8 @@ class SurfaceObjective:
         J[:, 3:] = -n
         J /= cos_in[idx, None]
         Jw = J * w[:, None]
-        return Jw.T @ J, Jw.T @ r, sigma
+        psi1 = (1 - u) * (1 - 5 * u) / sigma**2  # the Tukey loss's psi', over sigma^2
+        return Jw.T @ J, Jw.T @ r, sigma, (J * psi1[:, None]).T @ J
 
     def weak_directions(self, H: np.ndarray) -> int:
         """How many pose directions the visible surfaces leave (nearly) free
@@ -105,12 +119,36 @@ def pose_directions(H: np.ndarray, scale: float):
     return Di, vals, vecs, vals >= WEAK_EIGEN * max(vals.max(), 1e-300)
 
 
-def _solve(H: np.ndarray, g: np.ndarray, scale: float) -> np.ndarray:
-    """Gauss-Newton step in the directions the data determine; the (nearly) free ones
-    (:func:`pose_directions`) stay put: noise would only push the pose along them."""
+#: A Newton step is taken only when it is at most this many times the reweighted
+#: Gauss-Newton step's length (about 1.6 times where the residuals are the noise's); else the
+#: latter is taken.
+MAX_NEWTON_RATIO = 5.0
+
+
+def _solve(H: np.ndarray, g: np.ndarray, scale: float, N: np.ndarray | None = None) -> np.ndarray:
+    """The step in the directions the data determine; the (nearly) free ones
+    (:func:`pose_directions`) stay put: noise would only push the pose along them.
+
+    With ``N``, the robust cost's own curvature (:meth:`SurfaceObjective.curvature`), the
+    step is Newton's on the Tukey cost where ``N`` is positive definite in those directions
+    and the step at most ``MAX_NEWTON_RATIO`` times the other's; else it is the reweighted
+    Gauss-Newton step (the normal matrix ``H`` of Tukey weights). Both stop where the same
+    weighted residuals balance, so they reach the same pose. Near it the reweighted step
+    falls short by about a third of the way each time (the weight psi / r of a residual of
+    the noise's size exceeds the loss's slope psi' there) and closes in at that rate; on
+    four real bunny scans the finish took 10 to 15 iterations to converge, Newton's 2 to 3,
+    to the same pose within 0.001 mm (one-off)."""
     Di, vals, vecs, strong = pose_directions(H, scale)
     V = vecs[:, strong]
-    return -Di @ V @ ((V.T @ (Di @ g)) / vals[strong])
+    step = -Di @ V @ ((V.T @ (Di @ g)) / vals[strong])
+    if N is None or not strong.any():
+        return step
+    A = V.T @ Di @ N @ Di @ V
+    if not np.all(np.isfinite(A)) or np.linalg.eigvalsh(A)[0] <= 0:
+        return step
+    newton = -Di @ V @ np.linalg.solve(A, V.T @ (Di @ g))
+    moved = _moved(step, scale)
+    return newton if _moved(newton, scale) <= MAX_NEWTON_RATIO * moved else step
 
 
 def _moved(xi: np.ndarray, scale: float) -> float:
@@ -192,6 +230,7 @@ def refine_surface(
     seed: int = 0,
     go_on: Callable[[np.ndarray], bool] | None = None,
     converged_share: float = CONVERGED_SHARE,
+    give_up_mm: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Refine a pose against the model's exact surface (ray residuals) and, where that leaves
     the pose free, its outline.
@@ -213,7 +252,12 @@ def refine_surface(
     of the noise; the first surface fit at ``LOOSE_SHARE`` (the outline or the
     final fit goes on from there). ``go_on``, when given, is asked with
     that first fit's pose whether to go on: a caller refining several
-    hypotheses stops one that has reached a pose it already has.
+    hypotheses stops one that has reached a pose it already has. With
+    ``give_up_mm`` too, ``go_on`` is asked as soon as the first fit's noise
+    estimate is still above it after ``GIVE_UP_AFTER`` iterations: a hypothesis
+    whose residuals are then still many times the scan's noise lies far from
+    any pose that explains the scan, and the rest of its first fit would
+    rarely bring it there.
 
     Returns (model2scanner, H): the refined pose and the 6x6 information
     matrix of the surface fit there (inverse covariance of the rotation
@@ -223,17 +267,20 @@ def refine_surface(
     scan_points = subsample(scan_points, max_points, seed)
     objective = SurfaceObjective(model, scan_points, viewpoint)
 
-    def surface_fit(T, share):
+    def surface_fit(T, share, give_up=None):
         damping = _Damping()
-        for _ in range(iterations):
+        for k in range(iterations):
             H, g, sigma = objective.linearise(T)
-            xi = damping(_solve(H, g, model.scale_mm))
+            if give_up is not None and k >= GIVE_UP_AFTER and sigma > give_up:
+                break
+            xi = damping(_solve(H, g, model.scale_mm, objective.curvature(T)))
             T = apply_step(xi, T, model.centroid)
             if _moved(xi, model.scale_mm) < share * sigma:
                 break  # the model moved by a negligible share of the noise
         return T
 
-    T = surface_fit(np.array(model2scanner, dtype=float), LOOSE_SHARE)
+    give_up = give_up_mm if go_on is not None else None
+    T = surface_fit(np.array(model2scanner, dtype=float), LOOSE_SHARE, give_up)
     H, _, sigma = objective.linearise(T)
     if go_on is not None and not go_on(T):
         return T, H
