@@ -46,6 +46,7 @@ from .registration import (
     quiet_open3d,
     register,
 )
+from .registration.model import scan_tree
 from .registration.scanstats import estimate_viewpoint, scan_spacing
 from .registration.steps import auto_voxel, clean_scan, measured
 from .registration.verify import MIN_LOG_LR, MIN_TWIN_LOG_LR, TWIN_TURN_DEG
@@ -164,8 +165,9 @@ def reference_pose(model: Model, ls: LabelledScan, seed: int = 0) -> tuple[np.nd
     t0 = time.perf_counter()
     with quiet_open3d():
         pts = measured(ls.points)
-        voxel = auto_voxel(model, scan_spacing(pts))
-        pts = clean_scan(pts, voxel)
+        tree = scan_tree(pts)  # as register() builds it: for the spacing and the cleaning
+        voxel = auto_voxel(model, scan_spacing(pts, tree=tree))
+        pts = clean_scan(pts, voxel, tree=tree)
         view = ls.viewpoint if ls.viewpoint is not None else estimate_viewpoint(pts)[0]
         T = paper_pipeline(model, pts, voxel, seed, view)
     return T, time.perf_counter() - t0

@@ -715,9 +715,15 @@ def test_cleaning_drops_exactly_the_points_with_fewer_than_six_neighbours_within
     lone = rng.uniform(-100, 200, (30, 3))
     clump = np.array([150.0, 150.0, 150.0]) + rng.normal(0.0, 0.3, (5, 3))
     pts = np.vstack([plane, rim, lone, clump])
+    tree = scan_tree(pts)
     for voxel in (0.2, 0.5, 1.0, 2.0, 5.0, 40.0):
         d = cKDTree(pts).query(pts, k=7)[0][:, -1]
         assert np.array_equal(clean_scan(pts, voxel), pts[d <= 2.0 * voxel])
+        # the same with the scan's own tree given
+        assert np.array_equal(clean_scan(pts, voxel, tree=tree), pts[d <= 2.0 * voxel])
+    # all kept: the points themselves, whose tree then serves the cleaned scan
+    assert clean_scan(pts, 1000.0, tree=tree) is pts
+    assert scan_tree(clean_scan(pts, 1000.0), tree) is tree
     assert len(clean_scan(clump, 1.0)) == 5 and len(clean_scan(clump, 0.01)) == 0
     assert len(clean_scan(pts[:1], 1.0)) == 1
 

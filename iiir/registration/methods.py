@@ -590,11 +590,13 @@ def register(
     start = time.perf_counter()
     prepared.attach(model)  # what an earlier process worked out from the model alone
     with quiet_open3d() as messages:
-        voxel = voxel_size or auto_voxel(model, scan_spacing(pts))
-        clean = clean_scan(pts, voxel)
+        given_tree = scan_tree(pts)
+        voxel = voxel_size or auto_voxel(model, scan_spacing(pts, tree=given_tree))
+        clean = clean_scan(pts, voxel, tree=given_tree)
         if len(clean) < 10:
             raise ValueError("the scan holds fewer than 10 points after removing isolated outliers")
-        tree = scan_tree(clean)  # the statistics' and the scorers'
+        # the statistics' and the scorers' (the given scan's where cleaning kept all of it)
+        tree = scan_tree(clean, given_tree)
         stats = scan_stats(clean, noise_mm=noise_mm, tree=tree)
         sym = model_symmetries(model)
         views, view_info = _viewpoints(viewpoint, clean, stats.noise_mm)

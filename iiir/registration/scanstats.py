@@ -59,11 +59,12 @@ def _subsample(points: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(len(points), n, replace=False))
 
 
-def scan_spacing(points: np.ndarray, max_points: int = 1000) -> float:
-    """Median distance from a point to its nearest neighbour."""
+def scan_spacing(points: np.ndarray, max_points: int = 1000, tree: cKDTree | None = None) -> float:
+    """Median distance from a point to its nearest neighbour. ``tree``: a k-d tree over these
+    very points, when one is built already (:func:`~iiir.registration.model.scan_tree`)."""
     pts = np.asarray(points, dtype=float)
     q = pts[_subsample(pts, max_points)]
-    return float(np.median(scan_tree(pts).query(q, k=2)[0][:, 1]))
+    return float(np.median(scan_tree(pts, tree).query(q, k=2)[0][:, 1]))
 
 
 def scan_stats(

@@ -58,7 +58,7 @@ def measured(points: np.ndarray) -> np.ndarray:
     return pts[np.any(pts != 0.0, axis=1)]
 
 
-def clean_scan(points: np.ndarray, voxel_size: float) -> np.ndarray:
+def clean_scan(points: np.ndarray, voxel_size: float, tree: cKDTree | None = None) -> np.ndarray:
     """Drop isolated points (outliers, clutter): fewer than 6 neighbours within 2 voxels.
 
     The sixth neighbour's distance from a k-d tree (SciPy): on dense scans a radius search
@@ -66,7 +66,9 @@ def clean_scan(points: np.ndarray, voxel_size: float) -> np.ndarray:
     many times slower for the same answer. A point whose grid cell (2 voxels across its
     diagonal) holds six others has them within 2 voxels, so only the points of sparser
     cells are looked up: the same answer, without a tree query for most points of a
-    dense scan."""
+    dense scan. ``tree``: a k-d tree over these very points, when one is built already.
+    Where every point is kept, the points themselves are returned (not a copy), so that
+    their tree serves the cleaned scan too."""
     pts = np.asarray(points, dtype=float)
     radius = 2.0 * voxel_size
     if len(pts) <= 7:  # each point's farthest other within the radius
@@ -77,9 +79,9 @@ def clean_scan(points: np.ndarray, voxel_size: float) -> np.ndarray:
     keep = counts[inverse.ravel()] >= 7  # the point itself and six more
     rest = np.flatnonzero(~keep)
     if len(rest):
-        dist, _ = scan_tree(pts).query(pts[rest], k=7)
+        dist, _ = scan_tree(pts, tree).query(pts[rest], k=7)
         keep[rest] = dist[:, -1] <= radius
-    return pts[keep]
+    return pts if keep.all() else pts[keep]
 
 
 def preprocess(
