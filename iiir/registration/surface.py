@@ -120,8 +120,9 @@ def pose_directions(H: np.ndarray, scale: float):
 
 
 #: A Newton step is taken only when it is at most this many times the reweighted
-#: Gauss-Newton step's length (about 1.6 times where the residuals are the noise's); else the
-#: latter is taken.
+#: Gauss-Newton step's length (about 1.6 times where the residuals are the noise's; at 3,
+#: Newton's steps along the least-determined direction of the bunny's finish were often
+#: refused, one-off); else the latter is taken.
 MAX_NEWTON_RATIO = 5.0
 
 
@@ -135,9 +136,11 @@ def _solve(H: np.ndarray, g: np.ndarray, scale: float, N: np.ndarray | None = No
     Gauss-Newton step (the normal matrix ``H`` of Tukey weights). Both stop where the same
     weighted residuals balance, so they reach the same pose. Near it the reweighted step
     falls short by about a third of the way each time (the weight psi / r of a residual of
-    the noise's size exceeds the loss's slope psi' there) and closes in at that rate; on
-    four real bunny scans the finish took 10 to 15 iterations to converge, Newton's 2 to 3,
-    to the same pose within 0.001 mm (one-off)."""
+    the noise's size exceeds the loss's slope psi' there) and closes in at that rate. On the
+    real bunny scans from 1 deg and 1 mm off, on 20,000 points, the reweighted steps took 17
+    to 21 linearisations and Newton's 9 to 11, to the same pose within 0.0015 mm
+    (tests/test_surface.py); in registration, the finish of the bunny's 8 study scans went
+    from 12.5 to 6.1 linearisations on average (one-off)."""
     Di, vals, vecs, strong = pose_directions(H, scale)
     V = vecs[:, strong]
     step = -Di @ V @ ((V.T @ (Di @ g)) / vals[strong])
