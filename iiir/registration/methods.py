@@ -129,9 +129,10 @@ HOPELESS_TWIN_EVIDENCE = 10 * CLOSE_EVIDENCE
 #: where its residuals' std is still above this many times the scan's noise after
 #: ``GIVE_UP_AFTER`` iterations. Of the contenders and twins of 50 scans (the real bunny and
 #: its crops 8, depth-camera twin 24, stereo twin 18; one-off), those that ended within an
-#: evidence of 1 of the best had at most 12.8 times the noise by then; the hopeless ones of
-#: the real bunny 20 to 130 times it (their evidence 6.5 and more).
-GIVE_UP_NOISE = 30.0
+#: evidence of 1 of the best had at most 1.5 times the noise by then, within 3 at most 4.0
+#: times; the hopeless ones of the real bunny 24 to 130 times it (their evidence 6.5 and
+#: more).
+GIVE_UP_NOISE = 15.0
 
 
 @dataclass(frozen=True)

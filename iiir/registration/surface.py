@@ -53,15 +53,6 @@ class SurfaceObjective:
     def linearise(self, T: np.ndarray):
         """(H, g, sigma) at pose T: the normal matrix and gradient over (w [rad], v [mm]),
         and the noise std estimated robustly from the ray residuals (the last pose's kept)."""
-        return self._at(T)[:3]
-
-    def curvature(self, T: np.ndarray) -> np.ndarray:
-        """The robust cost's own second derivative at pose T over (w, v): the normal matrix
-        with each point weighted by the Tukey loss's psi' instead of its weight psi / r
-        (see :func:`_solve`)."""
-        return self._at(T)[3]
-
-    def _at(self, T: np.ndarray):
         key = np.asarray(T, dtype=float).tobytes()
         if self._last is None or self._last[0] != key:
             self._last = (key, self._linearise(T))
@@ -79,13 +70,12 @@ class SurfaceObjective:
         cos_in = np.einsum("ij,ij->i", n, self.dirs)
         seen = np.flatnonzero(np.isfinite(t_mod) & (cos_in < -_MAX_INCIDENCE_COS))
         if not len(seen):
-            return np.zeros((6, 6)), np.zeros(6), 1.0, np.zeros((6, 6))
+            return np.zeros((6, 6)), np.zeros(6), 1.0
         r = self.t_obs[seen] - t_mod[seen]
         sigma = max(1.4826 * float(np.median(np.abs(r))), 1e-4 * model.scale_mm)
         inl = np.abs(r) < 3 * sigma
         idx, r = seen[inl], r[inl]
-        u = (r / (3 * sigma)) ** 2
-        w = (1 - u) ** 2 / sigma**2
+        w = (1 - (r / (3 * sigma)) ** 2) ** 2 / sigma**2
         n = n[idx]
         a = self.viewpoint - centre + self.dirs[idx] * t_mod[idx, None]  # hit point - centre
         J = np.empty((len(idx), 6))
@@ -93,8 +83,7 @@ class SurfaceObjective:
         J[:, 3:] = -n
         J /= cos_in[idx, None]
         Jw = J * w[:, None]
-        psi1 = (1 - u) * (1 - 5 * u) / sigma**2  # the Tukey loss's psi', over sigma^2
-        return Jw.T @ J, Jw.T @ r, sigma, (J * psi1[:, None]).T @ J
+        return Jw.T @ J, Jw.T @ r, sigma
 
     def weak_directions(self, H: np.ndarray) -> int:
         """How many pose directions the visible surfaces leave (nearly) free
@@ -119,39 +108,12 @@ def pose_directions(H: np.ndarray, scale: float):
     return Di, vals, vecs, vals >= WEAK_EIGEN * max(vals.max(), 1e-300)
 
 
-#: A Newton step is taken only when it is at most this many times the reweighted
-#: Gauss-Newton step's length (about 1.6 times where the residuals are the noise's; at 3,
-#: Newton's steps along the least-determined direction of the bunny's finish were often
-#: refused, one-off); else the latter is taken.
-MAX_NEWTON_RATIO = 5.0
-
-
-def _solve(H: np.ndarray, g: np.ndarray, scale: float, N: np.ndarray | None = None) -> np.ndarray:
-    """The step in the directions the data determine; the (nearly) free ones
-    (:func:`pose_directions`) stay put: noise would only push the pose along them.
-
-    With ``N``, the robust cost's own curvature (:meth:`SurfaceObjective.curvature`), the
-    step is Newton's on the Tukey cost where ``N`` is positive definite in those directions
-    and the step at most ``MAX_NEWTON_RATIO`` times the other's; else it is the reweighted
-    Gauss-Newton step (the normal matrix ``H`` of Tukey weights). Both stop where the same
-    weighted residuals balance, so they reach the same pose. Near it the reweighted step
-    falls short by about a third of the way each time (the weight psi / r of a residual of
-    the noise's size exceeds the loss's slope psi' there) and closes in at that rate. On the
-    real bunny scans from 1 deg and 1 mm off, on 20,000 points, the reweighted steps took 17
-    to 21 linearisations and Newton's 9 to 11, to the same pose within 0.0015 mm
-    (tests/test_surface.py); in registration, the finish of the bunny's 8 study scans went
-    from 12.5 to 6.1 linearisations on average (one-off)."""
+def _solve(H: np.ndarray, g: np.ndarray, scale: float) -> np.ndarray:
+    """Gauss-Newton step in the directions the data determine; the (nearly) free ones
+    (:func:`pose_directions`) stay put: noise would only push the pose along them."""
     Di, vals, vecs, strong = pose_directions(H, scale)
     V = vecs[:, strong]
-    step = -Di @ V @ ((V.T @ (Di @ g)) / vals[strong])
-    if N is None or not strong.any():
-        return step
-    A = V.T @ Di @ N @ Di @ V
-    if not np.all(np.isfinite(A)) or np.linalg.eigvalsh(A)[0] <= 0:
-        return step
-    newton = -Di @ V @ np.linalg.solve(A, V.T @ (Di @ g))
-    moved = _moved(step, scale)
-    return newton if _moved(newton, scale) <= MAX_NEWTON_RATIO * moved else step
+    return -Di @ V @ ((V.T @ (Di @ g)) / vals[strong])
 
 
 def _moved(xi: np.ndarray, scale: float) -> float:
@@ -276,7 +238,7 @@ def refine_surface(
             H, g, sigma = objective.linearise(T)
             if give_up is not None and k >= GIVE_UP_AFTER and sigma > give_up:
                 break
-            xi = damping(_solve(H, g, model.scale_mm, objective.curvature(T)))
+            xi = damping(_solve(H, g, model.scale_mm))
             T = apply_step(xi, T, model.centroid)
             if _moved(xi, model.scale_mm) < share * sigma:
                 break  # the model moved by a negligible share of the noise
