@@ -47,9 +47,9 @@ from .registration import (
     register,
 )
 from .registration.model import scan_tree
-from .registration.scanstats import estimate_viewpoint, scan_spacing
+from .registration.scanstats import estimate_viewpoint, scan_spacing, scan_stats
 from .registration.steps import auto_voxel, clean_scan, measured
-from .registration.verify import MIN_LOG_LR, MIN_TWIN_LOG_LR, TWIN_TURN_DEG
+from .registration.verify import MIN_LOG_LR, MIN_TWIN_LOG_LR, TWIN_TURN_DEG, ransac_plane
 from .scanner import ScannerModel, scan_part
 
 #: A pose is right within these of the reference (the issue's real-data criterion).
@@ -384,17 +384,54 @@ def labelled_study(parts: Sequence[str], seeds: int, crops: int) -> list[Labelle
 
 
 def noise_study(
-    part: str, scales: Sequence[float], seeds: Iterable[int], methods: Sequence[str]
+    parts: str | Sequence[str],
+    scales: Sequence[float],
+    seeds: Iterable[int],
+    methods: Sequence[str],
 ) -> list[dict[str, Any]]:
-    """Twin scans of one part with the scanner's noise scaled, registered by each method: rows
-    as :func:`run_study`'s with ``noise_scale``."""
-    rows = []
+    """Twin scans of the parts with the scanner's noise scaled, registered by each method:
+    rows as :func:`run_study`'s with ``noise_scale`` and ``plane_share`` (of the scan's
+    points, those on its largest plane: :func:`largest_plane_share`)."""
+    parts = [parts] if isinstance(parts, str) else list(parts)
     seeds = list(seeds)
+    scans, scale_of, share_of = [], {}, {}
     for scale in scales:
-        scans = list(twin_scans([part], seeds, scaled_scanner(scale)))
-        for row in run_study(scans, methods):
-            rows.append({**row, "noise_scale": scale})
-    return rows
+        for ls in twin_scans(parts, seeds, scaled_scanner(scale)):
+            ls = replace(ls, name=f"{ls.name}@x{scale:g}")
+            scans.append(ls)
+            scale_of[ls.name] = scale
+            share_of[ls.name] = largest_plane_share(ls.points, _library_model(ls.model))
+    return [
+        {**row, "noise_scale": scale_of[row["scan"]], "plane_share": share_of[row["scan"]]}
+        for row in run_study(scans, methods)
+    ]
+
+
+def largest_plane_share(points: np.ndarray, model: Model, seed: int = 0) -> float:
+    """The share of a scan's points on its largest plane, within 3 of the scan's own noise
+    stds (after the cleaning every method gets): how much of the view is a single face,
+    where the FPFH features of the paper's pipeline are all alike."""
+    pts = measured(points)
+    tree = scan_tree(pts)
+    pts = clean_scan(pts, auto_voxel(model, scan_spacing(pts, tree=tree)), tree=tree)
+    thickness = 3.0 * scan_stats(pts).noise_mm
+    _, on = ransac_plane(pts, thickness, 500, np.random.default_rng(seed))
+    return len(on) / len(pts)
+
+
+def noise_table(noise_rows: list[dict]) -> tuple[list[str], list[list]]:
+    """(header, rows) of :func:`noise_study`: per method and noise scale, the scans, the share
+    right and the median share of a scan's points on its largest plane."""
+    header = ["method", "noise scale", "n", "right", "plane share, median"]
+    out = []
+    for method in dict.fromkeys(r["method"] for r in noise_rows):
+        for s in sorted({r["noise_scale"] for r in noise_rows if r["method"] == method}):
+            sub = [r for r in noise_rows if r["method"] == method and r["noise_scale"] == s]
+            right = float(np.mean([r["right"] for r in sub]))
+            out.append(
+                [method, s, len(sub), right, float(np.median([r["plane_share"] for r in sub]))]
+            )
+    return header, out
 
 
 def decision_margins(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -432,8 +469,11 @@ def decision_margins(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def registration_records(summary: list[dict], rows: list[dict]) -> list[dict[str, Any]]:
-    """Notebook 02's rows for SUMMARY.md, from :func:`summarise` of the labelled study."""
+def registration_records(
+    summary: list[dict], rows: list[dict], noise_rows: list[dict] | None = None
+) -> list[dict[str, Any]]:
+    """Notebook 02's rows for SUMMARY.md, from :func:`summarise` of the labelled study (and,
+    beside the twin's row, the reference's rows of :func:`noise_study`)."""
 
     def pick(source, method, key):
         return next(s[key] for s in summary if s["source"] == source and s["method"] == method)
@@ -454,6 +494,33 @@ def registration_records(summary: list[dict], rows: list[dict]) -> list[dict[str
         }
         for src in ("twin", "depth camera", "bunny (real)")
     ]
+    ref_noise = [r for r in noise_rows or [] if r["method"] == "reference"]
+    if ref_noise:
+        _, table = noise_table(ref_noise)
+        upto = right_up_to(ref_noise)
+        shares = ", ".join(f"x{scale:g}: {right:.2f}" for _, scale, _, right, _ in table)
+        rec.insert(
+            1,
+            {
+                "quantity": "twin: right pose, the scanner's noise scaled down",
+                "kind": "measured",
+                "unit": "share",
+                "paper": None,
+                "reproduced": table[0][3],
+                "improved": None,
+                "note": f"Open3D's tutorial pipeline at x{table[0][1]:g} the twin's noise, "
+                f"{len({r['model'] for r in ref_noise})} parts, {table[0][2]} scans; right "
+                f"by noise scale: {shares}; "
+                + (
+                    "right on every scan at no scale tried"
+                    if upto is None
+                    else f"right on every scan up to x{upto:g}"
+                )
+                + "; the largest plane of a scan holds a median "
+                f"{np.median([r['plane_share'] for r in ref_noise]):.2f} of its points: most "
+                "of the stereo twin's view is one face, where FPFH features are all alike",
+            },
+        )
     for src in ("twin", "depth camera", "bunny (real)", "wrong model"):
         paper = f"{pick(src, 'paper', 'ok_and_right'):.3f} / {pick(src, 'paper', 'wrong_ok')}"
         ours = f"{pick(src, 'general', 'ok_and_right'):.3f} / {pick(src, 'general', 'wrong_ok')}"

@@ -101,19 +101,29 @@ def study_bars(summary: list[dict], sources: Sequence[str], methods: Sequence[st
 
 
 def noise_curve(rows: list[dict]) -> plt.Figure:
-    """Right-pose rate of each method against the twin scanner's noise (times Table 1's)."""
+    """Right-pose rate against the twin scanner's noise (times Table 1's): each method over
+    all parts, and, for a single method, each part too."""
     fig, ax = plt.subplots(figsize=(6, 3.8))
-    for method in sorted({r["method"] for r in rows}):
-        sub = [r for r in rows if r["method"] == method]
+    methods = sorted({r["method"] for r in rows})
+    models = sorted({r["model"] for r in rows})
+
+    def curve(sub, **style):
         scales = sorted({r["noise_scale"] for r in sub})
         rate = [np.mean([r["right"] for r in sub if r["noise_scale"] == s]) for s in scales]
-        ax.plot(scales, rate, "o-", label=method)
+        ax.plot(scales, rate, **style)
+
+    for method in methods:
+        sub = [r for r in rows if r["method"] == method]
+        curve(sub, marker="o", lw=2, label=f"{method}, all parts")
+        if len(methods) == 1 and len(models) > 1:
+            for m in models:
+                curve([r for r in sub if r["model"] == m], lw=0.8, alpha=0.6, label=m)
     ax.set_xscale("log")
     ax.set_xlabel("scanner noise (x the twin's, Table 1)")
     ax.set_ylabel("right pose (10 deg, 10 mm)")
     ax.set_ylim(-0.05, 1.05)
-    ax.legend()
-    ax.set_title("The plate on the twin: where the paper's pipeline stops failing")
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("The twin: the paper's pipeline against the scanner's noise")
     return fig
 
 

@@ -73,3 +73,51 @@ def test_tables_of_the_study():
     np.testing.assert_array_equal(got["belt2scanner"], cell.belt2scanner())
     np.testing.assert_array_equal(got["viewpoint"], cell.viewpoints_in_scanner)
     assert got["noise_mm"] == cell.depth_noise_mm
+
+
+def test_largest_plane_share_counts_the_points_of_one_face():
+    from iiir.parts import load_part
+    from iiir.registration import Model
+
+    # 700 points on a face (z = 500), 300 on a wall standing 10 mm clear of it, 0.5 mm noise:
+    # the face's points lie within 3 noise stds of its plane with probability 0.9973
+    rng = np.random.default_rng(3)
+    face = np.c_[rng.uniform(0, 80, (700, 2)), np.full(700, 500.0)]
+    wall = np.c_[np.full(300, 90.0), rng.uniform(0, 80, 300), rng.uniform(510, 540, 300)]
+    pts = np.vstack([face, wall])
+    pts[:, 2] += rng.normal(0, 0.5, len(pts))
+    share = ev.largest_plane_share(pts, Model.from_part(load_part("box")))
+    # binomial std of 700 x 0.9973 points: 1.4 points; the noise estimate is the scan's own
+    assert abs(share - 0.7 * 0.9973) < 0.01
+
+
+def test_the_noise_study_sits_beside_the_twins_row():
+    rows = [
+        {"method": "reference", "model": m, "noise_scale": s, "right": r, "plane_share": p}
+        for m, s, r, p in [
+            ("box", 0.1, True, 1.0),
+            ("plate", 0.1, False, 0.7),
+            ("box", 1.0, False, 0.9),
+            ("plate", 1.0, False, 0.6),
+        ]
+    ]
+    header, table = ev.noise_table(rows)
+    assert header[:4] == ["method", "noise scale", "n", "right"]
+    assert table == [["reference", 0.1, 2, 0.5, 0.85], ["reference", 1.0, 2, 0.0, 0.75]]
+    summary = [
+        {"source": src, "method": m, "n": 4, "success": 0.5, "ok_and_right": 0.5, "wrong_ok": 0}
+        | {"wrong_ok_at_part_pose": 0}
+        for src in ("twin", "depth camera", "bunny (real)", "wrong model")
+        for m in ("reference", "paper", "general", "prior")
+    ]
+    study = [
+        {"method": m, "model": "plate", "source": "twin", "target_mm": 1.0}
+        for m in ("reference", "prior")
+    ]
+    rec = ev.registration_records(summary, study, rows)
+    assert rec[0]["quantity"].startswith("twin: right pose")
+    assert rec[1]["quantity"] == "twin: right pose, the scanner's noise scaled down"
+    assert rec[1]["kind"] == "measured" and rec[1]["reproduced"] == 0.5
+    assert "x0.1: 0.50, x1: 0.00" in rec[1]["note"] and "at no scale tried" in rec[1]["note"]
+    assert "median 0.80" in rec[1]["note"]
+    assert len(ev.registration_records(summary, study)) == len(rec) - 1
