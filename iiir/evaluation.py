@@ -46,9 +46,8 @@ from .registration import (
     quiet_open3d,
     register,
 )
-from .registration.model import scan_tree
-from .registration.scanstats import estimate_viewpoint, scan_spacing, scan_stats
-from .registration.steps import auto_voxel, clean_scan, measured
+from .registration.scanstats import estimate_viewpoint, scan_stats
+from .registration.steps import measured, prepare_scan
 from .registration.verify import MIN_LOG_LR, MIN_TWIN_LOG_LR, TWIN_TURN_DEG, ransac_plane
 from .scanner import ScannerModel, scan_part
 
@@ -164,10 +163,7 @@ def reference_pose(model: Model, ls: LabelledScan, seed: int = 0) -> tuple[np.nd
     cleaning on, the viewpoint's estimate included."""
     t0 = time.perf_counter()
     with quiet_open3d():
-        pts = measured(ls.points)
-        tree = scan_tree(pts)  # as register() builds it: for the spacing and the cleaning
-        voxel = auto_voxel(model, scan_spacing(pts, tree=tree))
-        pts = clean_scan(pts, voxel, tree=tree)
+        pts, voxel, _ = prepare_scan(measured(ls.points), model)  # as register() cleans
         view = ls.viewpoint if ls.viewpoint is not None else estimate_viewpoint(pts)[0]
         T = paper_pipeline(model, pts, voxel, seed, view)
     return T, time.perf_counter() - t0
@@ -411,9 +407,7 @@ def largest_plane_share(points: np.ndarray, model: Model, seed: int = 0) -> floa
     """The share of a scan's points on its largest plane, within 3 of the scan's own noise
     stds (after the cleaning every method gets): how much of the view is a single face,
     where the FPFH features of the paper's pipeline are all alike."""
-    pts = measured(points)
-    tree = scan_tree(pts)
-    pts = clean_scan(pts, auto_voxel(model, scan_spacing(pts, tree=tree)), tree=tree)
+    pts = prepare_scan(measured(points), model)[0]
     thickness = 3.0 * scan_stats(pts).noise_mm
     _, on = ransac_plane(pts, thickness, 500, np.random.default_rng(seed))
     return len(on) / len(pts)

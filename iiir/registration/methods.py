@@ -51,18 +51,10 @@ from .scanstats import (
     grid_elsewhere,
     grid_order,
     grid_viewpoint,
-    scan_spacing,
     scan_stats,
 )
 from .search import align_batch, belt_hypotheses, global_hypotheses
-from .steps import (
-    auto_voxel,
-    clean_scan,
-    fgr,
-    measured,
-    paper_pipeline,
-    refine_icp,
-)
+from .steps import fgr, measured, paper_pipeline, prepare_scan, refine_icp
 from .surface import LOOSE_SHARE, refine_surface
 from .symmetry import Symmetries, canonical, model_symmetries
 from .verify import (
@@ -591,9 +583,7 @@ def register(
     start = time.perf_counter()
     prepared.attach(model)  # what an earlier process worked out from the model alone
     with quiet_open3d() as messages:
-        given_tree = scan_tree(pts)
-        voxel = voxel_size or auto_voxel(model, scan_spacing(pts, tree=given_tree))
-        clean = clean_scan(pts, voxel, tree=given_tree)
+        clean, voxel, given_tree = prepare_scan(pts, model, voxel_size)
         if len(clean) < 10:
             raise ValueError("the scan holds fewer than 10 points after removing isolated outliers")
         # the statistics' and the scorers' (the given scan's where cleaning kept all of it)

@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 
 from ..frames import invert_transform
 from .model import Model, cell_keys, scan_tree
+from .scanstats import scan_spacing
 
 reg = o3d.pipelines.registration
 
@@ -82,6 +83,19 @@ def clean_scan(points: np.ndarray, voxel_size: float, tree: cKDTree | None = Non
         dist, _ = scan_tree(pts, tree).query(pts[rest], k=7)
         keep[rest] = dist[:, -1] <= radius
     return pts if keep.all() else pts[keep]
+
+
+def prepare_scan(
+    points: np.ndarray, model: Model, voxel_size: float | None = None
+) -> tuple[np.ndarray, float, cKDTree]:
+    """The scan as every method gets it, from its measured points (:func:`measured`): the
+    voxel (``voxel_size``, else :func:`auto_voxel`) and the points :func:`clean_scan` keeps.
+    Returns (cleaned points, voxel, the k-d tree over the given points, which
+    :func:`~iiir.registration.model.scan_tree` hands on for the cleaned ones where cleaning
+    kept all of them)."""
+    tree = scan_tree(points)
+    voxel = voxel_size or auto_voxel(model, scan_spacing(points, tree=tree))
+    return clean_scan(points, voxel, tree=tree), voxel, tree
 
 
 def preprocess(
