@@ -32,7 +32,8 @@ def _start(truth, seed, deg, mm):
 
 def test_a_hopeless_start_is_judged_early_and_a_near_one_never(monkeypatch):
     """The real bunny scan bun045 (Stanford 3D Scanning Repository, bundled). With
-    ``give_up_mm`` (here 30 times the scan's 0.2 mm noise, as registration sets it), a start
+    ``give_up_mm`` (here 6 mm, about 100 times the scan's 0.06 mm noise; registration sets
+    ``GIVE_UP_NOISE`` times it), a start
     turned half round is handed to ``go_on`` after ``GIVE_UP_AFTER`` iterations,
     its residuals still far above that; without it, after its whole first fit. A start 1 deg
     and 1 mm off is refined exactly as without it."""
