@@ -21,6 +21,11 @@ Two sets, in one run:
 - depth-camera-twin scans (a second scanner model, no belt, no viewpoint),
   registered by iiir's general method: ``speedup_no_belt: X``.
 
+Beside the twin's times, what iiir's status costs alone: ``register()`` with the belt
+prior's search replaced by the true pose as its one hypothesis (refined, its rivals and
+twins ruled out, graded as ever; a lower bound on any search's time, which the truth makes
+no real cell's), printed as ``grading alone: X ms, Y of the reference``.
+
 Usage: python benchmarks/bench_registration.py [--scans N]
 """
 
@@ -28,12 +33,15 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
+from unittest import mock
 
 import numpy as np
 
 from iiir import evaluation as ev
 from iiir.parts import list_parts
 from iiir.registration import model_symmetries, pose_errors, quiet_open3d, register
+from iiir.registration.methods import METHODS, Proposal
 
 
 def run(scans, models, belt: bool):
@@ -56,6 +64,27 @@ def run(scans, models, belt: bool):
         e_iiir = pose_errors(res.model2scanner, ls.truth, model, ls.target, sym)
         rows.append((ls.model, t_ref, t_iiir, e_ref, e_iiir, res.status))
     return rows
+
+
+def grading_alone(scans, models) -> list[float]:
+    """Each twin scan's ``register()`` time with the belt prior proposing the true pose alone."""
+    times = []
+    for k, ls in enumerate(scans):
+        alone = replace(
+            METHODS["prior"], propose=lambda pr, T=ls.truth: Proposal([T], contenders=1)
+        )
+        with mock.patch.dict(METHODS, {"prior": alone}):
+            t0 = time.perf_counter()
+            register(
+                models[ls.model],
+                ls.points,
+                "prior",
+                seed=k,
+                belt2scanner=ls.belt2scanner,
+                viewpoint=ls.viewpoint,
+            )
+            times.append(time.perf_counter() - t0)
+    return times
 
 
 def right(e):
@@ -106,6 +135,8 @@ def main() -> None:
             ev.reference_pose(model, warm, 0)
     rows = run(twin, models, belt=True)
     speedup = report(rows, "twin scans, the cell's belt given (prior)")
+    t_grade, t_ref = np.median(grading_alone(twin, models)), np.median([r[1] for r in rows])
+    print(f"grading alone: {t_grade * 1e3:.1f} ms, {t_grade / t_ref:.3f} of the reference")
     plate = [r for r in rows if r[0] == "plate"]
     print(
         f"plate median error: reference {np.median([r[3]['target_mm'] for r in plate]):.3f} mm "
