@@ -380,7 +380,7 @@ def labelled_study(parts: Sequence[str], seeds: int, crops: int) -> list[Labelle
 
 
 def noise_study(
-    parts: str | Sequence[str],
+    parts: Sequence[str],
     scales: Sequence[float],
     seeds: Iterable[int],
     methods: Sequence[str],
@@ -388,7 +388,6 @@ def noise_study(
     """Twin scans of the parts with the scanner's noise scaled, registered by each method:
     rows as :func:`run_study`'s with ``noise_scale`` and ``plane_share`` (of the scan's
     points, those on its largest plane: :func:`largest_plane_share`)."""
-    parts = [parts] if isinstance(parts, str) else list(parts)
     seeds = list(seeds)
     scans, scale_of, share_of = [], {}, {}
     for scale in scales:
