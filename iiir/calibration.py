@@ -27,8 +27,8 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from . import scene
-from .frames import (
+from iiir import scene
+from iiir.frames import (
     apply_transform,
     check_points,
     check_transform,
@@ -37,8 +37,8 @@ from .frames import (
     rotation_angle,
     skew,
 )
-from .io import read_json, read_numeric_csv, write_json, write_numeric_csv
-from .scene import TABLE1_NOISE_MM
+from iiir.io import read_json, read_numeric_csv, write_json, write_numeric_csv
+from iiir.scene import TABLE1_NOISE_MM
 
 PAIR_COLUMNS = ("robot_x", "robot_y", "robot_z", "scanner_x", "scanner_y", "scanner_z")
 METHODS = ("lsa", "rigid", "weighted")
@@ -714,7 +714,7 @@ def error_study(
     draw. Also returns ``"crb"``, the Cramer-Rao RMS error of each draw's
     geometry (what no unbiased method can beat on average).
     """
-    from .parallel import map_tasks
+    from iiir.parallel import map_tasks
 
     methods = tuple(methods)
     tasks = [(twin, n, seed + 2 * k, methods, layout) for k in range(trials)]
@@ -741,7 +741,7 @@ def residual_statistics_spread(
     twin: CalibrationTwin, n: int = 100, trials: int = 500, method: str = "lsa", seed: int = 0
 ) -> dict[str, dict[str, np.ndarray]]:
     """Table 1's statistics over many simulated experiments: how much they vary by chance."""
-    from .parallel import map_tasks
+    from iiir.parallel import map_tasks
 
     tasks = [(twin, n, seed + 2 * k, method) for k in range(trials)]
     draws = map_tasks(_residual_trial, tasks, desc="Table 1 draws")  # one task a trial

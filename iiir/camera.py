@@ -24,8 +24,8 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from . import paper
-from .frames import invert_transform
+from iiir import paper
+from iiir.frames import invert_transform
 
 PLATE_GRAY, MARK_GRAY, BACKGROUND_GRAY = 210.0, 35.0, 90.0
 
@@ -79,7 +79,7 @@ class CameraModel:
     def calibrated(self, rng: np.random.Generator, rel_std: float = 5e-4):
         """What a camera calibration would report: the real focal length to ``rel_std``, the
         principal point to 0.2 px (:class:`iiir.knowledge.Intrinsics`)."""
-        from .knowledge import Intrinsics
+        from iiir.knowledge import Intrinsics
 
         K = self.K()
         return Intrinsics(

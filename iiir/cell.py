@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from .frames import check_transform, invert_transform, make_transform, nearest_rotation
-from .io import read_json, write_json
+from iiir.frames import check_transform, invert_transform, make_transform, nearest_rotation
+from iiir.io import read_json, write_json
 
 CELL_FIELDS = {
     "name",
@@ -179,7 +179,7 @@ class Cell:
 
     @classmethod
     def from_dict(cls, d: Any, base: Path | None = None, what: str = "cell") -> Cell:
-        from .calibration import Calibration
+        from iiir.calibration import Calibration
 
         if not isinstance(d, dict):
             raise ValueError(f"{what} must be a JSON object")
@@ -254,10 +254,10 @@ class Cell:
         the bundled calibration run (``datasets/calibration``, the noise-weighted fit), not the
         twin's true mounting; the belt is where the twin's belt is built (a cell's belt is laid
         out in robot coordinates); the scanner's noise model and cameras are its data sheet's."""
-        from . import scene
-        from .calibration import calibrate, read_pairs
-        from .config import DATASETS_DIR
-        from .scanner import ScannerModel
+        from iiir import scene
+        from iiir.calibration import calibrate, read_pairs
+        from iiir.config import DATASETS_DIR
+        from iiir.scanner import ScannerModel
 
         p, q = read_pairs(DATASETS_DIR / "calibration" / "pairs_n100_seed0.csv")
         cal = calibrate(p, q, "weighted", n_boot=0, folds=0)
@@ -300,7 +300,7 @@ class Cell:
     def scanner_twin(self):
         """The stereo scanner twin mounted as this cell says (for ``iiir scan --cell``): the
         cell's scanner2robot made rigid, the cell's belt."""
-        from .scanner import ScannerModel
+        from iiir.scanner import ScannerModel
 
         if self.belt is None:
             raise ValueError("the cell has no belt: the scanner twin scans parts on a belt")

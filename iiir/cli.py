@@ -14,8 +14,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from . import paper
-from .io import dumps_json, write_json
+from iiir import paper
+from iiir.io import dumps_json, write_json
 
 EXIT_OK, EXIT_NOT_OK, EXIT_BAD_INPUT = 0, 1, 2
 #: The robot of commands that need one when neither the command line nor the cell names it.
@@ -51,7 +51,7 @@ def _emit(result: dict, out: str | None, warn: bool = False) -> None:
 
 
 def _load_cell(path: str | None):
-    from .cell import Cell
+    from iiir.cell import Cell
 
     return Cell.load(path) if path else None
 
@@ -60,7 +60,7 @@ def _load_cell(path: str | None):
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibration import calibrate, parse_noise, read_pairs
+    from iiir.calibration import calibrate, parse_noise, read_pairs
 
     noise = parse_noise(args.noise) if args.noise else None
     if noise is not None and args.method != "weighted":
@@ -72,7 +72,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate_calibration(args: argparse.Namespace) -> int:
-    from .calibration import CalibrationTwin, parse_noise, write_pairs
+    from iiir.calibration import CalibrationTwin, parse_noise, write_pairs
 
     if args.n < 1:
         raise InputError(f"--n must be positive, got {args.n}")
@@ -105,7 +105,7 @@ def _parse_viewpoints(text: str) -> np.ndarray:
 
 
 def _cmd_parts(args: argparse.Namespace) -> int:
-    from .parts import list_parts, load_part
+    from iiir.parts import list_parts, load_part
 
     parts = [load_part(name) for name in list_parts()]
     if args.json:
@@ -131,8 +131,8 @@ def _cmd_parts(args: argparse.Namespace) -> int:
 
 
 def _cmd_scan(args: argparse.Namespace) -> int:
-    from .parts import load_part
-    from .scanner import SCAN_EXTENSIONS, scan_part
+    from iiir.parts import load_part
+    from iiir.scanner import SCAN_EXTENSIONS, scan_part
 
     if not args.out.lower().endswith(SCAN_EXTENSIONS):
         raise InputError(f"--out must end in one of {', '.join(SCAN_EXTENSIONS)}, got {args.out}")
@@ -145,7 +145,7 @@ def _cmd_scan(args: argparse.Namespace) -> int:
             placement[key] = value
     cell = _load_cell(args.cell)
     if args.scanner == "depth":
-        from .depthcam import depth_scan_part
+        from iiir.depthcam import depth_scan_part
 
         if cell is not None or args.x is not None or args.y is not None:
             raise InputError(
@@ -205,8 +205,8 @@ def _viewpoint_option(text: str | None, cell, points: np.ndarray) -> np.ndarray 
 
 
 def _cmd_register(args: argparse.Namespace) -> int:
-    from .registration import load_model, register
-    from .scanner import read_scan
+    from iiir.registration import load_model, register
+    from iiir.scanner import read_scan
 
     if args.voxel is not None and not (np.isfinite(args.voxel) and args.voxel > 0):
         raise InputError(f"--voxel must be a positive number of mm, got {args.voxel}")
@@ -233,7 +233,7 @@ def _cmd_register(args: argparse.Namespace) -> int:
 
 
 def _cmd_cell(args: argparse.Namespace) -> int:
-    from .cell import Cell
+    from iiir.cell import Cell
 
     if bool(args.twin) == bool(args.cell):
         raise InputError("give exactly one of --twin or CELL.json")
@@ -243,7 +243,7 @@ def _cmd_cell(args: argparse.Namespace) -> int:
 
 
 def _cmd_robots(args: argparse.Namespace) -> int:
-    from .robot import Robot, list_robots
+    from iiir.robot import Robot, list_robots
 
     rows = []
     for name in list_robots():
@@ -266,8 +266,8 @@ def _cmd_robots(args: argparse.Namespace) -> int:
 
 
 def _cmd_ik(args: argparse.Namespace) -> int:
-    from .io import read_json
-    from .robot import Robot
+    from iiir.io import read_json
+    from iiir.robot import Robot
 
     robot = Robot(args.robot)
     data = read_json(args.poses, "poses file")
@@ -287,12 +287,12 @@ def _cmd_ik(args: argparse.Namespace) -> int:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from .calibration import Calibration
-    from .cell import Cell
-    from .parts import load_part
-    from .pipeline import PLAN_DT_S, PlanSettings, plan_inspection
-    from .robot import Robot
-    from .scanner import read_scan
+    from iiir.calibration import Calibration
+    from iiir.cell import Cell
+    from iiir.parts import load_part
+    from iiir.pipeline import PLAN_DT_S, PlanSettings, plan_inspection
+    from iiir.robot import Robot
+    from iiir.scanner import read_scan
 
     if bool(args.part) == bool(args.model):
         raise InputError("give exactly one of --part NAME or --model MESH")
@@ -352,10 +352,10 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from .camera import Lighting
-    from .io import write_json
-    from .parts import load_part
-    from .pipeline import run_inspection
+    from iiir.camera import Lighting
+    from iiir.io import write_json
+    from iiir.parts import load_part
+    from iiir.pipeline import run_inspection
 
     part = load_part(args.part)
     if not part.mark:
@@ -390,8 +390,8 @@ PAIR_COLUMNS = ("pixel_u", "pixel_v", "plane_x", "plane_y")
 
 
 def _cmd_grid_calibrate(args: argparse.Namespace) -> int:
-    from . import planar
-    from .io import read_numeric_csv
+    from iiir import planar
+    from iiir.io import read_numeric_csv
 
     size = None
     if args.image_size:
@@ -421,8 +421,8 @@ def _cmd_grid_calibrate(args: argparse.Namespace) -> int:
 def _cmd_pick(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .io import write_json, write_numeric_csv
-    from .kwon_study import run_pick
+    from iiir.io import write_json, write_numeric_csv
+    from iiir.kwon_study import run_pick
 
     if not 0 < args.speed <= 200:
         raise InputError(f"--speed must be above 0 and at most 200 mm/s, got {args.speed}")
@@ -452,8 +452,8 @@ def _cmd_pick(args: argparse.Namespace) -> int:
 def _cmd_station(args: argparse.Namespace) -> int:
     import asyncio
 
-    from .plant import load_plant
-    from .station import serve_stations
+    from iiir.plant import load_plant
+    from iiir.station import serve_stations
 
     plant = load_plant(args.config)
     names = [n.strip() for n in args.name.split(",") if n.strip()]
@@ -471,21 +471,21 @@ def _cmd_station(args: argparse.Namespace) -> int:
 
 
 def _cmd_supervise(args: argparse.Namespace) -> int:
-    from .plant import load_plant
-    from .supervisor import supervise
+    from iiir.plant import load_plant
+    from iiir.supervisor import supervise
 
     plant = load_plant(args.config)
     if args.seconds is not None and args.seconds <= 0:
         raise InputError(f"--for must be positive, got {args.seconds}")
     code = supervise(plant, args.db, args.seconds)
-    from .statusdb import read_status
+    from iiir.statusdb import read_status
 
     _emit(read_status(args.db, events=0)["parts"], None)
     return EXIT_OK if code == 0 else EXIT_NOT_OK
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
-    from .statusdb import read_status
+    from iiir.statusdb import read_status
 
     _emit(read_status(args.db, events=args.events), None)
     return EXIT_OK
@@ -495,7 +495,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_signature_train(args: argparse.Namespace) -> int:
-    from . import signatures as sig
+    from iiir import signatures as sig
 
     files = sig.read_training_images(args.folder)
     images = {name: [sig.read_image(p) for p in paths] for name, paths in files.items()}
@@ -514,7 +514,7 @@ def _cmd_signature_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_signature_recognize(args: argparse.Namespace) -> int:
-    from . import signatures as sig
+    from iiir import signatures as sig
 
     if args.method != "paper" and (args.tolerance is not None or args.verification is not None):
         raise InputError("--tolerance and --verification apply to --method paper")
@@ -917,7 +917,7 @@ def _join_negative_values(argv: list[str]) -> list[str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from .registration.native import collect_warnings
+    from iiir.registration.native import collect_warnings
 
     parser = build_parser()
     args = parser.parse_args(_join_negative_values(list(sys.argv[1:] if argv is None else argv)))

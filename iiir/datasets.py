@@ -16,8 +16,8 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial.transform import Rotation
 
-from .config import DATASETS_DIR
-from .frames import make_transform
+from iiir.config import DATASETS_DIR
+from iiir.frames import make_transform
 
 BUNNY_DIR = DATASETS_DIR / "bunny"
 #: MPEG-7 CE-Shape-1 Part B (Latecki, Lakaemper and Eckhardt, CVPR 2000): 600 binary

@@ -27,9 +27,9 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial.transform import Rotation
 
-from .frames import apply_transform, invert_transform, make_transform
-from .parts import Part, raycasting_scene
-from .scanner import Scan
+from iiir.frames import apply_transform, invert_transform, make_transform
+from iiir.parts import Part, raycasting_scene
+from iiir.scanner import Scan
 
 
 @dataclass(frozen=True)

@@ -34,11 +34,11 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .cell import Cell
-from .frames import apply_transform, make_transform
-from .parallel import map_tasks
-from .parts import Part, load_part
-from .registration import (
+from iiir.cell import Cell
+from iiir.frames import apply_transform, make_transform
+from iiir.parallel import map_tasks
+from iiir.parts import Part, load_part
+from iiir.registration import (
     Model,
     model_symmetries,
     paper_pipeline,
@@ -46,10 +46,10 @@ from .registration import (
     quiet_open3d,
     register,
 )
-from .registration.scanstats import estimate_viewpoint, scan_stats
-from .registration.steps import measured, prepare_scan
-from .registration.verify import MIN_LOG_LR, MIN_TWIN_LOG_LR, TWIN_TURN_DEG, ransac_plane
-from .scanner import ScannerModel, scan_part
+from iiir.registration.scanstats import estimate_viewpoint, scan_stats
+from iiir.registration.steps import measured, prepare_scan
+from iiir.registration.verify import MIN_LOG_LR, MIN_TWIN_LOG_LR, TWIN_TURN_DEG, ransac_plane
+from iiir.scanner import ScannerModel, scan_part
 
 #: A pose is right within these of the reference (the issue's real-data criterion).
 RIGHT_DEG, RIGHT_MM = 10.0, 10.0
@@ -97,7 +97,7 @@ def twin_scans(parts: Sequence[str], seeds: Iterable[int], scanner: ScannerModel
 def depth_scans(parts: Sequence[str], seeds: Iterable[int], world_share: float = 0.3):
     """Depth-camera-twin scans (no viewpoint given); ``world_share`` of them moved into a
     random world frame, as an exported scan would be."""
-    from .depthcam import depth_scan_part
+    from iiir.depthcam import depth_scan_part
 
     for name in parts:
         part = load_part(name)
@@ -117,7 +117,7 @@ def depth_scans(parts: Sequence[str], seeds: Iterable[int], world_share: float =
 def bunny_scans(crops: int = 0, seed: int = 0):
     """The real bunny scans, whole and as ``crops`` random partial crops of each (no
     viewpoint given)."""
-    from .datasets import load_bunny
+    from iiir.datasets import load_bunny
 
     rng = np.random.default_rng(seed)
     for name in ("bun000", "bun045"):
@@ -147,7 +147,7 @@ def study_models(names: Iterable[str]) -> dict[str, Model]:
     out = {}
     for name in dict.fromkeys(names):  # the given order, each once
         if name == "bunny":
-            from .datasets import load_bunny
+            from iiir.datasets import load_bunny
 
             b = load_bunny("bun000")
             out[name] = Model.from_mesh("bunny", b.mesh_vertices, b.mesh_triangles)
@@ -680,8 +680,8 @@ def normal_trials(
 
 def _normal_seed(part, radii_mm, seed, scanner, model=None) -> list[dict[str, Any]]:
     """The rows of one seed of :func:`normal_trials`."""
-    from .registration import carry_normal, carry_target
-    from .targeting import angle_deg, fit_normal_lsa
+    from iiir.registration import carry_normal, carry_target
+    from iiir.targeting import angle_deg, fit_normal_lsa
 
     model = model or Model.from_part(part)
     cell = Cell.twin()

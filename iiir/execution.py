@@ -31,16 +31,16 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import paper
-from .calibration import CalibrationTwin
-from .camera import CameraModel, Lighting, PlateFace, model2camera, render
-from .cell import Cell
-from .frames import make_transform
-from .knowledge import Frame, Knowledge, Tick
-from .motion import ErrorModel, belt_displacement, quantise
-from .parts import Part
-from .robot import Robot
-from .scanner import ScannerModel, scan_part
+from iiir import paper
+from iiir.calibration import CalibrationTwin
+from iiir.camera import CameraModel, Lighting, PlateFace, model2camera, render
+from iiir.cell import Cell
+from iiir.frames import make_transform
+from iiir.knowledge import Frame, Knowledge, Tick
+from iiir.motion import ErrorModel, belt_displacement, quantise
+from iiir.parts import Part
+from iiir.robot import Robot
+from iiir.scanner import ScannerModel, scan_part
 
 #: The controller's and the camera's rate (Hz): the paper's 60 fps (one source: iiir.paper).
 RATE_HZ = paper.CAMERA_FPS
@@ -153,7 +153,7 @@ class InspectionTwin:
     def report(self) -> dict:
         """The twin's side of a run, for the record (no method reads it): the error sources,
         the true loop delay, and how far the mark really moved between inspection images."""
-        from .inspection import table2
+        from iiir.inspection import table2
 
         tr = self._truth
         out = {

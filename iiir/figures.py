@@ -13,8 +13,8 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .frames import apply_transform
-from .plots import plot_mesh, set_equal_3d
+from iiir.frames import apply_transform
+from iiir.plots import plot_mesh, set_equal_3d
 
 
 def parts_gallery(parts: dict[str, Any]) -> plt.Figure:
@@ -130,8 +130,8 @@ def noise_curve(rows: list[dict]) -> plt.Figure:
 def table2_series(runs: dict[str, Any], number: int) -> plt.Figure:
     """Figs. 11-14: one run of each method over time and as a histogram (11: relative
     movement, 12: absolute relative speed, 13: the mark's area, 14: the area's error)."""
-    from . import paper
-    from .plots import COLORS
+    from iiir import paper
+    from iiir.plots import COLORS
 
     labels = {
         11: "relative movement between images (mm)",
@@ -165,7 +165,7 @@ def table2_series(runs: dict[str, Any], number: int) -> plt.Figure:
 def per_run_histograms(per_run: dict[str, np.ndarray]) -> plt.Figure:
     """How Table 2 varies from one inspection to the next: each run's mean relative speed and
     mean area error, per method, against the paper's."""
-    from . import paper
+    from iiir import paper
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
     for m, v in per_run.items():
@@ -185,8 +185,8 @@ def per_run_histograms(per_run: dict[str, np.ndarray]) -> plt.Figure:
 
 def budget_bars(results: dict[str, dict[str, tuple[float, float]]]) -> plt.Figure:
     """Each error source alone, and all together: relative speed and area error per method."""
-    from . import paper
-    from .plots import COLORS
+    from iiir import paper
+    from iiir.plots import COLORS
 
     names = list(next(iter(results.values())))
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
@@ -212,7 +212,7 @@ def budget_bars(results: dict[str, dict[str, tuple[float, float]]]) -> plt.Figur
 def calibration_for_blur(deltas_deg, simulated_mm_s, speed_mm_s: float) -> plt.Figure:
     """The calibration rotation accuracy a blur budget needs: asin(60 b / V), and the
     simulated blur of a misaligned belt."""
-    from .plots import COLORS
+    from iiir.plots import COLORS
 
     budgets = np.linspace(0.2, 10.0, 100)  # um per frame
     fig, ax = plt.subplots()
@@ -235,7 +235,7 @@ def calibration_for_blur(deltas_deg, simulated_mm_s, speed_mm_s: float) -> plt.F
 def signatures_drawn(shapes: Sequence[tuple[str, np.ndarray]]) -> plt.Figure:
     """Each silhouette with its centroid, MIA, polar rulers (from the MIA) and linear offset
     rulers; below it the improved recognizer's signature channels."""
-    from . import signatures as S
+    from iiir import signatures as S
 
     fig, axes = plt.subplots(2, len(shapes), figsize=(4.2 * len(shapes), 7.5))
     axes = np.atleast_2d(axes).reshape(2, -1)

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from .frames import check_transform
+from iiir.frames import check_transform
 
 M_TO_MM = 1000.0
 #: A pose is solved when FK of the solution is within these of the target.

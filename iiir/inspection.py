@@ -33,7 +33,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from . import paper
+from iiir import paper
 
 #: The angular sectors in which the improved measurement reads the local levels.
 LEVEL_SECTORS = 24

@@ -22,8 +22,8 @@ from typing import Protocol
 
 import numpy as np
 
-from .cell import Cell
-from .parts import Part
+from iiir.cell import Cell
+from iiir.parts import Part
 
 
 @dataclass(frozen=True)

@@ -35,10 +35,10 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from . import planar
+from iiir import planar
 
 if TYPE_CHECKING:  # the link's type only: a method never touches the twin itself
-    from .pickcell import PickLink
+    from iiir.pickcell import PickLink
 
 PAPER_SPEED_PERCENT = 80  # the robot's speed setting for both pipelines (1-100 %)
 IMPROVED_FRAMES = 10  # frames the improved tracking fits before it commits

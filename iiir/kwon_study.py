@@ -16,10 +16,10 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from . import dotgrid, kwon, planar
-from .datasets import DOTGRID_DIR
-from .parallel import map_tasks
-from .pickcell import PART_HEIGHTS_MM, PickErrors, PickTwin
+from iiir import dotgrid, kwon, planar
+from iiir.datasets import DOTGRID_DIR
+from iiir.parallel import map_tasks
+from iiir.pickcell import PART_HEIGHTS_MM, PickErrors, PickTwin
 
 SUBSET = (0, 3, 6, 9)
 PLANAR_METHODS = ("grid", "affine", "homography", "camera", "camera, no smoothing")
@@ -250,7 +250,7 @@ def pick_table(runs) -> list[list]:
 def pick_cell_scene(speed: float = 30.0, heights=(8, 30, 55)):
     """The twin's pick cell as an interactive view: belt, cameras, the SCARA's reach and
     parts of three heights (the twin's own geometry: a picture, not a method's input)."""
-    from . import pickcell, views
+    from iiir import pickcell, views
 
     top_z = pickcell.BELT_Z + pickcell.TOP_HEIGHT_MM
     shown = [PickTwin(speed, k, height=h)._truth.corners(2.0 + k) for k, h in enumerate(heights)]
@@ -270,7 +270,7 @@ def pick_cell_scene(speed: float = 30.0, heights=(8, 30, 55)):
 
 def pick_records(means, means20, best, runs) -> list[dict]:
     """Notebook 08's rows of SUMMARY.md."""
-    from .studies import summary_row
+    from iiir.studies import summary_row
 
     p30, i30 = runs[("paper", 30.0)][1], runs[("improved", 30.0)][1]
     twin_note = "twin's geometry and latencies chosen for the seed's cell"

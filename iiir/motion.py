@@ -19,8 +19,8 @@ import pytorch_kinematics as pk
 import torch
 from scipy.signal import lfilter
 
-from .ik import M_TO_MM, single_threaded
-from .robot import Robot
+from iiir.ik import M_TO_MM, single_threaded
+from iiir.robot import Robot
 
 
 def servo_response(q_cmd: np.ndarray, dt: float, tau_s: float) -> np.ndarray:

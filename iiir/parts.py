@@ -33,9 +33,9 @@ import open3d as o3d
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
-from .config import DATASETS_DIR
-from .frames import check_points, check_unit_vector, make_transform
-from .io import read_json
+from iiir.config import DATASETS_DIR
+from iiir.frames import check_points, check_unit_vector, make_transform
+from iiir.io import read_json
 
 PARTS_DIR = DATASETS_DIR / "parts"
 MESH_EXTENSIONS = (".ply", ".stl", ".obj", ".off")

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .scara import Scara
+from iiir.scara import Scara
 
 BELT_Z, BELT_Y = -130.0, 190.0  # mm: the belt's surface height and centre line in R
 X_CAMERAS = -40.0  # mm: both cameras look at this point of the belt

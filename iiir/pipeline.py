@@ -19,18 +19,18 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from . import paper
-from .cell import Cell
-from .frames import check_transform
-from .inspection import MarkMeter, table2
-from .io import atomic_path, read_json, write_json, write_numeric_csv
-from .knowledge import CellLink, Knowledge
-from .parts import Part
-from .registration import Model, RegistrationResult, register
-from .robot import Robot
-from .servo import IDENTIFICATION_S, LoopDelay, VisualServo
-from .targeting import Target, locate_target
-from .timing import (
+from iiir import paper
+from iiir.cell import Cell
+from iiir.frames import check_transform
+from iiir.inspection import MarkMeter, table2
+from iiir.io import atomic_path, read_json, write_json, write_numeric_csv
+from iiir.knowledge import CellLink, Knowledge
+from iiir.parts import Part
+from iiir.registration import Model, RegistrationResult, register
+from iiir.robot import Robot
+from iiir.servo import IDENTIFICATION_S, LoopDelay, VisualServo
+from iiir.targeting import Target, locate_target
+from iiir.timing import (
     Window,
     approach_time,
     box_window,
@@ -536,7 +536,7 @@ def _finished(method, extra, plan, seen: dict, meter: MarkMeter, delay) -> Inspe
 def _calibrated_cell(knowledge: Knowledge, calibration: str) -> Cell:
     """The cell with scanner2robot fitted by the method's calibration to the measured pairs
     (or the oracle's, in a study that isolates later stages)."""
-    from .calibration import calibrate
+    from iiir.calibration import calibrate
 
     s2r = knowledge.oracle.get("scanner2robot")
     if s2r is None:
@@ -624,7 +624,7 @@ def run_inspection(
     part (the error sources, the true loop delay) is the twin's, for the
     record; no method read it.
     """
-    from .execution import InspectionTwin
+    from iiir.execution import InspectionTwin
 
     twin = InspectionTwin(part, seed, errors, lighting, camera, robot, cell)
     run = inspect_part(twin.knowledge(), twin.link(), method, max_images, progress)

@@ -235,7 +235,7 @@ def load_plant(path: str | Path) -> Plant:
     if len({s.port for s in stations}) != len(stations):
         raise ValueError("stations: two stations share an endpoint port")
     rules = []
-    from .rules import compile_condition
+    from iiir.rules import compile_condition
 
     for k, r in enumerate(top.get("rules", list, []) or []):
         f = _Fields(r, f"rules[{k}]", {"when", "do", "name"}, {"when", "do"})

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import yaml
 
-from .plant import Plant, load_plant
+from iiir.plant import Plant, load_plant
 
 
 def free_ports(n: int) -> list[int]:
@@ -132,8 +132,8 @@ async def session(
     from asyncua import Client, ua
     from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
-    from .plant import ensure_secrets
-    from .station import quiet_asyncua
+    from iiir.plant import ensure_secrets
+    from iiir.station import quiet_asyncua
 
     sec = ensure_secrets(plant)
     spec = plant.station(station)
@@ -159,7 +159,7 @@ async def session(
 
 async def call(plant: Plant, station: str, method: str, *args, user: str | None = None):
     """Call a station's method as the supervisor (or ``user``); its text result."""
-    from .station import NAMESPACE
+    from iiir.station import NAMESPACE
 
     client = await session(plant, station, user or plant.supervisor_user)
     try:
@@ -177,7 +177,7 @@ def run_with_a_kill(config, db, victim: str, log_dir, seconds: float = 600.0):
     """Run the plant's batch under its supervisor and SIGKILL station ``victim`` once the
     first part is done: (the supervisor's exit status, the kill's time). Stops everything it
     started, whatever happens."""
-    from .statusdb import read_status
+    from iiir.statusdb import read_status
 
     db, log_dir = Path(db), Path(log_dir)
     stations = start_stations(config, log_dir=log_dir)
@@ -218,7 +218,7 @@ def steps_per_station(events: list[dict], names) -> dict[str, int]:
 
 def supervisor_records(detection_s: float, parts: dict) -> list[dict]:
     """Notebook 10's rows of SUMMARY.md."""
-    from .studies import summary_row
+    from iiir.studies import summary_row
 
     return [
         summary_row(

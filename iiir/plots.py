@@ -8,8 +8,8 @@ from pathlib import Path
 import matplotlib
 import matplotlib.pyplot as plt
 
-from .config import figures_dir
-from .io import atomic_path, atomic_write
+from iiir.config import figures_dir
+from iiir.io import atomic_path, atomic_write
 
 STYLE = {
     "figure.figsize": (6.4, 4.0),

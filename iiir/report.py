@@ -17,10 +17,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .config import REPO_ROOT, figures_dir
-from .io import atomic_write, write_json
-from .parallel import shared_cluster
-from .plots import markdown_table
+from iiir.config import REPO_ROOT, figures_dir
+from iiir.io import atomic_write, write_json
+from iiir.parallel import shared_cluster
+from iiir.plots import markdown_table
 
 NOTEBOOKS_DIR = REPO_ROOT / "notebooks"
 #: Where a number comes from: a method's output against the twin's truth (or a real data

@@ -25,9 +25,9 @@ import pytorch_kinematics as pk
 import torch
 import yaml
 
-from . import ik as _ik
-from .frames import check_transform, invert_transform, make_transform
-from .ik import M_TO_MM, single_threaded
+from iiir import ik as _ik
+from iiir.frames import check_transform, invert_transform, make_transform
+from iiir.ik import M_TO_MM, single_threaded
 
 ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
 ROBOTS = ("abb_irb2400", "ur5")

@@ -21,16 +21,11 @@ from typing import Any
 import numpy as np
 import open3d as o3d
 
-from . import scene
-from .frames import (
-    apply_transform,
-    check_points,
-    check_transform,
-    invert_transform,
-)
-from .io import atomic_path, read_json, write_json
-from .parts import Part, raycasting_scene
-from .scene import TABLE1_NOISE_MM
+from iiir import scene
+from iiir.frames import apply_transform, check_points, check_transform, invert_transform
+from iiir.io import atomic_path, read_json, write_json
+from iiir.parts import Part, raycasting_scene
+from iiir.scene import TABLE1_NOISE_MM
 
 SCAN_EXTENSIONS = (".ply", ".pcd", ".xyz", ".xyzn", ".pts")
 
@@ -166,7 +161,7 @@ def read_scan(path: str | Path) -> Scan:
         raise ValueError(f"scan {p}: unknown extension {p.suffix!r}; use .ply, .pcd or .xyz")
     if not p.is_file():
         raise ValueError(f"scan not found: {p}")
-    from .registration.native import quiet_open3d
+    from iiir.registration.native import quiet_open3d
 
     with quiet_open3d():
         pcd = o3d.io.read_point_cloud(str(p), remove_nan_points=False, remove_infinite_points=False)

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import paper
-from .frames import make_transform
+from iiir import paper
+from iiir.frames import make_transform
 
 #: Conveyor speed V (mm/s) and direction in R, Section 2 of the paper (one source: iiir.paper).
 BELT_SPEED_MM_S = paper.BELT_SPEED_MM_S

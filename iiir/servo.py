@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .inspection import measure_centre
-from .knowledge import Frame, Intrinsics
+from iiir.inspection import measure_centre
+from iiir.knowledge import Frame, Intrinsics
 
 #: The share of the predicted offset each frame corrects, and the frames that give the
 #: disturbance's velocity.

@@ -16,10 +16,10 @@ import manifold3d as mf
 import numpy as np
 import open3d as o3d
 
-from . import paper
-from .frames import normal_from_angles
-from .io import atomic_path, write_json
-from .parts import PARTS_DIR
+from iiir import paper
+from iiir.frames import normal_from_angles
+from iiir.io import atomic_path, write_json
+from iiir.parts import PARTS_DIR
 
 SEGMENTS = 64
 CHAMFER_MM = 12.0

@@ -15,9 +15,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from . import signatures as S
-from .datasets import MPEG7_DIR
-from .parallel import map_tasks
+from iiir import signatures as S
+from iiir.datasets import MPEG7_DIR
+from iiir.parallel import map_tasks
 
 METHODS = ("paper", "improved", "correlation only", "matchShapes")
 
@@ -273,7 +273,7 @@ def matchshapes_baseline(blobs) -> S.MatchShapesRecognizer:
 
 def signature_records(loo, held, twin, times, classes: int) -> list[dict]:
     """Notebook 09's rows of SUMMARY.md (percent; recognitions per second)."""
-    from .studies import summary_row
+    from iiir.studies import summary_row
 
     def row(q, key, note):
         return summary_row(

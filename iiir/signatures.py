@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 from dtaidistance import dtw_ndim
 
-from .io import read_json, write_json
+from iiir.io import read_json, write_json
 
 FORMAT = "iiir-signature-model"
 #: The polar signature's rulers (one every 10 degrees) and the linear offset signature's

@@ -30,7 +30,7 @@ from asyncua import Server, ua
 from asyncua.crypto.permission_rules import USER_TYPES as _USER_TYPES
 from asyncua.crypto.permission_rules import PermissionRuleset, User, UserRole
 
-from .plant import STANDARD_VARIABLES, Plant, StationSpec, ensure_secrets
+from iiir.plant import STANDARD_VARIABLES, Plant, StationSpec, ensure_secrets
 
 NAMESPACE = "urn:iiir:plant"
 EVENT_LOG_SIZE = 200
@@ -310,8 +310,8 @@ def _twin_work(cell: str, part: int) -> dict:
     """The cell twin's work on one part: an improved inspection of the plate (two images), or
     one improved pick from the belt at 30 mm/s; seeded by the part."""
     if cell == "inspect":
-        from .parts import load_part
-        from .pipeline import run_inspection
+        from iiir.parts import load_part
+        from iiir.pipeline import run_inspection
 
         run = run_inspection(
             load_part("plate"), seed=part, method="improved", max_images=2, progress=False
@@ -320,7 +320,7 @@ def _twin_work(cell: str, part: int) -> dict:
             "status": run.summary.get("status"),
             "area_error_percent": run.summary.get("area_error_percent", {}).get("average"),
         }
-    from .kwon_study import run_pick
+    from iiir.kwon_study import run_pick
 
     _, s = run_pick(30.0, 1, "improved", seed=part)
     return {"picked": s["picked"], "xy_error_mm": s["xy_error_mm"]["mean"]}

@@ -13,14 +13,14 @@ from typing import Any
 
 import numpy as np
 
-from . import paper
-from .camera import CameraModel, Lighting, PlateFace, model2camera, render
-from .inspection import area_mm2, measure_mark, pooled_table2
-from .motion import ERROR_SOURCES, ErrorModel
-from .parallel import map_tasks
-from .parts import Part
-from .pipeline import InspectionRun, run_inspection
-from .timing import reachable_interval
+from iiir import paper
+from iiir.camera import CameraModel, Lighting, PlateFace, model2camera, render
+from iiir.inspection import area_mm2, measure_mark, pooled_table2
+from iiir.motion import ERROR_SOURCES, ErrorModel
+from iiir.parallel import map_tasks
+from iiir.parts import Part
+from iiir.pipeline import InspectionRun, run_inspection
+from iiir.timing import reachable_interval
 
 
 def rms(values: Iterable[float]) -> float:
@@ -107,7 +107,7 @@ def calibration_error_curves(studies_by_x: dict) -> dict[str, list[float]]:
 def calibration_anisotropy(ratios, trials: int, n: int = 100) -> dict[float, dict]:
     """Notebook 01: :func:`iiir.calibration.error_study` with the scanner's depth noise
     ``ratio`` times its lateral noise (1.0, 0.85, ratio mm), per ratio."""
-    from .calibration import CalibrationTwin, error_study
+    from iiir.calibration import CalibrationTwin, error_study
 
     return {
         k: error_study(
@@ -277,7 +277,7 @@ def goals(runs: dict[str, list[InspectionRun]]) -> list[list]:
 
 def _resting_on_the_belt(part: Part) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The part at the twin belt's origin at t = 0: (model2robot, target, normal in R)."""
-    from . import scene
+    from iiir import scene
 
     m2r = scene.belt2robot(0.0) @ part.model2belt(0.0, 0.0, 0.0)
     return m2r, m2r[:3, :3] @ part.target_in_model + m2r[:3, 3], m2r[:3, :3] @ part.normal_in_model
@@ -285,7 +285,7 @@ def _resting_on_the_belt(part: Part) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 def face_on_view(part: Part):
     """The plate resting on the twin's belt and the camera at d along its normal (Eq. (6))."""
-    from .targeting import camera_pose
+    from iiir.targeting import camera_pose
 
     m2r, target, normal = _resting_on_the_belt(part)
     u = m2r[:3, :3] @ part.image_x_in_model
@@ -345,7 +345,7 @@ def normal_robustness(
 ) -> dict[str, dict[str, list[float]]]:
     """Notebook 03: the RMS normal error (20 mm fits, and the carried model normal) as the
     scanner's noise grows (x Table 1) and as outliers are added (percent)."""
-    from .evaluation import normal_trials, scaled_scanner
+    from iiir.evaluation import normal_trials, scaled_scanner
 
     seeds = list(seeds)
     out = {}
@@ -463,7 +463,7 @@ def window_medians(rows: np.ndarray) -> list[list[float]]:
 def follow_window(robot, plan, speed: float, rate_hz: float = paper.CAMERA_FPS):
     """The camera following the plan's target through the robot's window at ``rate_hz``:
     (times, camera poses in R, the trajectory IK, joint speeds)."""
-    from .timing import carried_poses
+    from iiir.timing import carried_poses
 
     tt = np.arange(plan.robot.t1, plan.robot.t2, 1 / rate_hz)
     return _follow(robot, tt, carried_poses(plan.target.camera2robot(), tt, speed), rate_hz)
@@ -513,15 +513,15 @@ def window_records(plan, rows: np.ndarray, speed: float) -> list[dict[str, Any]]
 
 @functools.cache
 def _robot(name: str):
-    from .robot import Robot
+    from iiir.robot import Robot
 
     return Robot(name)
 
 
 def _window_task(part, cell, robot_name, settings, seed, speeds, working_range_x_mm):
-    from .pipeline import plan_inspection
-    from .scanner import scan_part
-    from .timing import box_window, robot_window
+    from iiir.pipeline import plan_inspection
+    from iiir.scanner import scan_part
+    from iiir.timing import box_window, robot_window
 
     robot = _robot(robot_name)  # built once per worker process
     scan = scan_part(part, seed=seed)
@@ -543,7 +543,7 @@ def _window_task(part, cell, robot_name, settings, seed, speeds, working_range_x
 def plate_camera_start(part: Part) -> np.ndarray:
     """The camera pose (in R) that looks at the part's target along its normal at the
     stand-off, the part at the belt's origin at t = 0 (the twin's scene)."""
-    from .targeting import camera_pose
+    from iiir.targeting import camera_pose
 
     _, target, normal = _resting_on_the_belt(part)
     return camera_pose(target, normal, part.standoff_mm)
@@ -559,7 +559,7 @@ def follow_interval(
 ):
     """The camera carried from camera x = ``x_min`` to ``x_max`` at ``speed``, solved by
     trajectory IK: (times, camera poses, IK, joint speeds)."""
-    from .timing import carried_poses
+    from iiir.timing import carried_poses
 
     t = np.arange(0.0, (x_max - x_min) / speed, 1 / rate_hz)
     path = carried_poses(cam0, t, speed)
@@ -571,7 +571,7 @@ def encoder_lag_study(robot, joints, path, rate_hz: float, counts, taus_s) -> di
     """Notebook 06: the camera's motion error from encoder quantisation (RMS position and
     relative speed per counts per revolution) and from servo lag (means after the first
     second, per time constant)."""
-    from . import motion
+    from iiir import motion
 
     dt = 1 / rate_hz
     cut = slice(int(rate_hz), None)  # after the first second: the servo has settled

@@ -31,10 +31,10 @@ from typing import Any
 from asyncua import Client, ua
 from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
-from .plant import STANDARD_VARIABLES, Plant, StationSpec, ensure_secrets
-from .rules import compile_condition, evaluate
-from .station import NAMESPACE, quiet_asyncua
-from .statusdb import StatusDB
+from iiir.plant import STANDARD_VARIABLES, Plant, StationSpec, ensure_secrets
+from iiir.rules import compile_condition, evaluate
+from iiir.station import NAMESPACE, quiet_asyncua
+from iiir.statusdb import StatusDB
 
 STATES = ("idle", "busy", "fault", "detached")
 MISSES = 2  # keepalive reads in a row that fail before a station counts as lost

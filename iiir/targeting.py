@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import eigh
 
-from .frames import check_points, check_transform, check_unit_vector, make_transform
-from .parts import camera_position
+from iiir.frames import check_points, check_transform, check_unit_vector, make_transform
+from iiir.parts import camera_position
 
 
 def camera_pose(
@@ -189,7 +189,7 @@ def locate_target(
     P'_t), ``weighted`` (the same weighted by the scanner's anisotropic noise
     ``noise_mm``) or ``model`` (the model's normal carried by the registration).
     """
-    from .registration import carry_normal, carry_target
+    from iiir.registration import carry_normal, carry_target
 
     if normal not in ("lsa", "weighted", "model"):
         raise ValueError(f"normal must be 'lsa', 'weighted' or 'model', got {normal!r}")

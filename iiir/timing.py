@@ -12,8 +12,8 @@ from typing import Literal
 
 import numpy as np
 
-from .frames import check_transform
-from .ik import check_poses, nearest_closed_form
+from iiir.frames import check_transform
+from iiir.ik import check_poses, nearest_closed_form
 
 
 def carried_poses(

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 import plotly.graph_objects as go
 
-from .frames import apply_transform
+from iiir.frames import apply_transform
 
 
 def _extent(fig: go.Figure) -> np.ndarray:

@@ -19,16 +19,29 @@ One file a concern:
 Open3D types stay inside this package; results are numpy.
 """
 
-from .methods import METHODS, default_method, principal_turns, register, rests_on_belt
-from .model import CLOUD_EXTENSIONS, Model, load_model
-from .native import quiet_open3d
-from .pose import carry_normal, carry_target, pose_errors
-from .result import STATUSES, RegistrationResult
-from .scanstats import ScanStats, estimate_viewpoint, scan_stats
-from .steps import clean_scan, fgr, paper_pipeline, preprocess, refine_icp, to_cloud
-from .surface import refine_surface
-from .symmetry import Symmetries, canonical, model_symmetries
-from .verify import Candidate, PoseStd, decide, pose_distance, pose_std
+from iiir.registration.methods import (
+    METHODS,
+    default_method,
+    principal_turns,
+    register,
+    rests_on_belt,
+)
+from iiir.registration.model import CLOUD_EXTENSIONS, Model, load_model
+from iiir.registration.native import quiet_open3d
+from iiir.registration.pose import carry_normal, carry_target, pose_errors
+from iiir.registration.result import STATUSES, RegistrationResult
+from iiir.registration.scanstats import ScanStats, estimate_viewpoint, scan_stats
+from iiir.registration.steps import (
+    clean_scan,
+    fgr,
+    paper_pipeline,
+    preprocess,
+    refine_icp,
+    to_cloud,
+)
+from iiir.registration.surface import refine_surface
+from iiir.registration.symmetry import Symmetries, canonical, model_symmetries
+from iiir.registration.verify import Candidate, PoseStd, decide, pose_distance, pose_std
 
 __all__ = [
     "CLOUD_EXTENSIONS",

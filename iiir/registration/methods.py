@@ -30,18 +30,18 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from ..frames import (
+from iiir.frames import (
     apply_transform,
     check_points,
     check_transform,
     invert_transform,
     make_transform,
 )
-from . import prepared
-from .model import Model, scan_tree
-from .native import quiet_open3d
-from .result import RegistrationResult
-from .scanstats import (
+from iiir.registration import prepared
+from iiir.registration.model import Model, scan_tree
+from iiir.registration.native import quiet_open3d
+from iiir.registration.result import RegistrationResult
+from iiir.registration.scanstats import (
     ESTIMATED,
     FROM_GRID,
     MIN_GRID_ORDER,
@@ -53,11 +53,11 @@ from .scanstats import (
     grid_viewpoint,
     scan_stats,
 )
-from .search import align_batch, belt_hypotheses, global_hypotheses
-from .steps import fgr, measured, paper_pipeline, prepare_scan, refine_icp
-from .surface import LOOSE_SHARE, refine_surface
-from .symmetry import Symmetries, canonical, model_symmetries
-from .verify import (
+from iiir.registration.search import align_batch, belt_hypotheses, global_hypotheses
+from iiir.registration.steps import fgr, measured, paper_pipeline, prepare_scan, refine_icp
+from iiir.registration.surface import LOOSE_SHARE, refine_surface
+from iiir.registration.symmetry import Symmetries, canonical, model_symmetries
+from iiir.registration.verify import (
     FINISH_POINTS,
     MAX_SEEN_THROUGH,
     MIN_EVIDENCE,

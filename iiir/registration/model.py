@@ -18,9 +18,9 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
-from ..frames import check_points
-from ..parts import MESH_EXTENSIONS, Part, load_part, raycasting_scene, stable_poses
-from .native import quiet_open3d
+from iiir.frames import check_points
+from iiir.parts import MESH_EXTENSIONS, Part, load_part, raycasting_scene, stable_poses
+from iiir.registration.native import quiet_open3d
 
 #: Point-cloud file types a model or a scan may come in.
 CLOUD_EXTENSIONS = (".pcd", ".xyz", ".xyzn", ".pts")

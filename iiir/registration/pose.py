@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .model import Model
-from .symmetry import Symmetries
+from iiir.registration.model import Model
+from iiir.registration.symmetry import Symmetries
 
 
 def carry_target(model2scanner: np.ndarray, target_in_model: np.ndarray) -> np.ndarray:

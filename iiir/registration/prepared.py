@@ -40,8 +40,8 @@ import numpy as np
 import open3d as o3d
 import scipy
 
-from ..config import model_cache_dir
-from .model import Model
+from iiir.config import model_cache_dir
+from iiir.registration.model import Model
 
 #: Bumped when the file's layout changes.
 FORMAT = b"iiir model preparation 1"

@@ -8,9 +8,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..frames import check_transform
-from ..io import read_json, write_json
-from .verify import Candidate, PoseStd
+from iiir.frames import check_transform
+from iiir.io import read_json, write_json
+from iiir.registration.verify import Candidate, PoseStd
 
 Status = Literal["ok", "failed", "ambiguous"]
 STATUSES: tuple[str, ...] = ("ok", "failed", "ambiguous")

@@ -23,9 +23,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.special import chdtri
 
-from ..frames import perpendicular
-from .model import cell_keys, scan_tree
-from .search import fibonacci_sphere
+from iiir.frames import perpendicular
+from iiir.registration.model import cell_keys, scan_tree
+from iiir.registration.search import fibonacci_sphere
 
 #: Neighbours of the local plane fits.
 K_LOCAL = 12

@@ -30,8 +30,15 @@ import open3d as o3d
 from scipy.ndimage import distance_transform_edt, map_coordinates
 from scipy.spatial.transform import Rotation
 
-from ..frames import apply_transform, cross, invert_transform, make_transform, perpendicular, skew
-from .model import Model
+from iiir.frames import (
+    apply_transform,
+    cross,
+    invert_transform,
+    make_transform,
+    perpendicular,
+    skew,
+)
+from iiir.registration.model import Model
 
 #: View directions of the global search and rolls about the scan's viewing axis.
 N_VIEWS, N_ROLLS = 150, 30

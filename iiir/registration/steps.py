@@ -11,9 +11,9 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
-from ..frames import invert_transform
-from .model import Model, cell_keys, scan_tree
-from .scanstats import scan_spacing
+from iiir.frames import invert_transform
+from iiir.registration.model import Model, cell_keys, scan_tree
+from iiir.registration.scanstats import scan_spacing
 
 reg = o3d.pipelines.registration
 

@@ -15,10 +15,10 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial.transform import Rotation
 
-from ..frames import apply_transform, cross, invert_transform, make_transform
-from .model import Model
-from .steps import subsample, views_array
-from .visibility import MAX_INCIDENCE_DEG
+from iiir.frames import apply_transform, cross, invert_transform, make_transform
+from iiir.registration.model import Model
+from iiir.registration.steps import subsample, views_array
+from iiir.registration.visibility import MAX_INCIDENCE_DEG
 
 _MAX_INCIDENCE_COS = float(np.cos(np.radians(MAX_INCIDENCE_DEG)))
 

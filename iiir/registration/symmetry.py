@@ -31,8 +31,8 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial.transform import Rotation
 
-from ..frames import make_transform
-from .model import Model
+from iiir.frames import make_transform
+from iiir.registration.model import Model
 
 reg = o3d.pipelines.registration
 

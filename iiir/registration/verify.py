@@ -32,13 +32,13 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..frames import apply_transform, invert_transform, rotation_angle
-from .model import Model, cell_keys, scan_tree
-from .scanstats import ScanStats
-from .steps import subsample, views_array
-from .surface import SurfaceObjective, apply_step, pose_directions
-from .symmetry import Symmetries
-from .visibility import inside, seen_through, visible_samples
+from iiir.frames import apply_transform, invert_transform, rotation_angle
+from iiir.registration.model import Model, cell_keys, scan_tree
+from iiir.registration.scanstats import ScanStats
+from iiir.registration.steps import subsample, views_array
+from iiir.registration.surface import SurfaceObjective, apply_step, pose_directions
+from iiir.registration.symmetry import Symmetries
+from iiir.registration.visibility import inside, seen_through, visible_samples
 
 #: A right pose leaves out the scan's own outliers and at most this share more.
 FITNESS_MARGIN = 0.08

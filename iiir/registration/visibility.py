@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import open3d as o3d
 
-from ..frames import apply_transform, invert_transform, perpendicular
-from .model import Model
-from .steps import to_cloud, views_array
+from iiir.frames import apply_transform, invert_transform, perpendicular
+from iiir.registration.model import Model
+from iiir.registration.steps import to_cloud, views_array
 
 #: Surfaces steeper than this to the viewing ray return nothing (deg).
 MAX_INCIDENCE_DEG = 80.0
