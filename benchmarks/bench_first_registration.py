@@ -7,7 +7,7 @@ processes of its own, each model new to it, so what the model alone gives is wor
 the timed call:
 
 - ``reference``: Open3D's FPFH + RANSAC + ICP, its model features included (as
-  ``iiir.evaluation.reference_pose`` runs it: the same cleaning and voxel as iiir);
+  ``iiir.studies.registration.reference_pose`` runs it: the same cleaning and voxel as iiir);
 - ``iiir, no file``: ``register()`` with ``IIIR_CACHE_DIR=off``;
 - ``iiir, file``: ``register()`` reading the files an earlier process wrote (one untimed
   process writes them first, into a temporary folder).
@@ -33,7 +33,7 @@ import numpy as np
 #: One process's work: each part's time in one mode, as JSON.
 CHILD = """
 import json, sys, time
-from iiir import evaluation as ev
+from iiir.studies import registration as ev
 from iiir.parts import list_parts, load_part
 from iiir.registration import Model, quiet_open3d, register
 mode, out = sys.argv[1], {}

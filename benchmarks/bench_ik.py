@@ -4,7 +4,7 @@ The trajectories: 600 camera poses (10 s at 60 Hz) following the paper's plate
 target on the belt at 33.8 mm/s, the camera 250 mm along the plate's normal
 (theta = -45 deg, phi = 28.7 deg), on the ABB IRB 2400 (the part at y = 650 mm) and on the
 UR5 (a smaller arm: the part at y = 400 mm, 100 mm up). iiir solves each with
-``Robot.ik_trajectory``: the arm's closed form (``iiir.ik.closed_form``: the IRB 2400's
+``Robot.ik_trajectory``: the arm's closed form (``iiir.kinematics.ik.closed_form``: the IRB 2400's
 spherical wrist, the UR5's parallel axes) of every pose at once, on the branch of the start,
 unwrapped along the path, polished by Newton where needed, with the batched numerical solver
 (warm-started, one branch) as its fallback. The baseline of the ``speedup`` lines is
@@ -20,7 +20,7 @@ installed (``pip install -e '.[bench]' -c constraints.txt``). Prints the median 
 success rates and worst residuals and the time per pose; the last lines are
 ``speedup_<arm>: X`` per arm and ``speedup: X``, the smaller of the two (seeded baseline
 median over iiir median). Before them, per arm, the robot's own following window
-(``iiir.timing.robot_window``) with the closed form tracked through its branches against the
+(``iiir.inspect.timing.robot_window``) with the closed form tracked through its branches against the
 numerical solver alone: ``window_speedup_<arm>``.
 
 Usage: python benchmarks/bench_ik.py [--repeats N]
@@ -37,12 +37,12 @@ import numpy as np
 import pytorch_kinematics as pk
 import torch
 
-from iiir import ik
 from iiir.frames import normal_from_angles
-from iiir.ik import pose_errors, torch_threads
-from iiir.robot import ROBOTS_DIR, Robot
-from iiir.targeting import camera_pose
-from iiir.timing import robot_window
+from iiir.inspect.targeting import camera_pose
+from iiir.inspect.timing import robot_window
+from iiir.kinematics import ik
+from iiir.kinematics.ik import pose_errors, torch_threads
+from iiir.kinematics.robot import ROBOTS_DIR, Robot
 
 #: Where each arm follows the plate: the target's start (mm, in R).
 STARTS = {"abb_irb2400": (-300.0, 650.0, 45.0), "ur5": (-170.0, 400.0, 100.0)}
@@ -171,7 +171,7 @@ def measure(name: str, repeats: int) -> dict:
 
 def window(repeats: int) -> None:
     """The robot's own following window of the first pose of each arm's trajectory
-    (``iiir.timing.robot_window``: 241 samples over 120 s, solved both ways from three
+    (``iiir.inspect.timing.robot_window``: 241 samples over 120 s, solved both ways from three
     seeds), with the closed form tracked through its branches against the numerical
     solver alone (the closed forms switched off)."""
     for name in STARTS:

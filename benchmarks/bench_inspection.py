@@ -28,11 +28,11 @@ import time
 import cv2
 import numpy as np
 
-from iiir.camera import Lighting
-from iiir.inspection import measure_centre, measure_mark
+from iiir.inspect.measure import measure_centre, measure_mark
+from iiir.inspect.servo import ROI_PX
 from iiir.parts import load_part
-from iiir.pipeline import run_inspection
-from iiir.servo import ROI_PX
+from iiir.twin.camera import Lighting
+from iiir.twin.inspection import run_inspection
 
 
 def rate(fn, images, repeats: int) -> float:

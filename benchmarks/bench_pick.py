@@ -17,8 +17,8 @@ import time
 import cv2
 import numpy as np
 
-from iiir import kwon
-from iiir.pickcell import BELT_Z, FRAME_PERIOD_S, PickTwin
+from iiir.pick import kwon
+from iiir.twin.pickcell import BELT_Z, FRAME_PERIOD_S, PickTwin
 
 
 def per_frame(fn, frames, repeats: int) -> float:

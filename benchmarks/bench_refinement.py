@@ -35,12 +35,12 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial.transform import Rotation
 
-from iiir import evaluation as ev
 from iiir.frames import invert_transform, make_transform
 from iiir.registration import pose_errors, quiet_open3d, refine_surface
 from iiir.registration.scanstats import estimate_viewpoint, scan_spacing
 from iiir.registration.steps import auto_voxel, clean_scan, subsample
 from iiir.registration.verify import FINISH_POINTS
+from iiir.studies import registration as ev
 
 try:
     import small_gicp

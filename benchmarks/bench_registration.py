@@ -38,10 +38,10 @@ from unittest import mock
 
 import numpy as np
 
-from iiir import evaluation as ev
 from iiir.parts import list_parts
 from iiir.registration import model_symmetries, pose_errors, quiet_open3d, register
 from iiir.registration.methods import METHODS, Proposal
+from iiir.studies import registration as ev
 
 
 def run(scans, models, belt: bool):

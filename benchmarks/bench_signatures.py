@@ -18,8 +18,8 @@ import time
 import cv2
 import numpy as np
 
-from iiir import signature_study as st
 from iiir import signatures as S
+from iiir.studies import signatures as st
 
 
 def per_recognition(fn, images, repeats: int) -> float:

@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from iiir import plantctl
-from iiir.plant import load_plant
-from iiir.statusdb import read_status
-from iiir.supervisor import Supervisor
+from iiir.line import control as plantctl
+from iiir.line.plant import load_plant
+from iiir.line.statusdb import read_status
+from iiir.line.supervisor import Supervisor
 
 DEMO = Path(__file__).resolve().parents[1] / "datasets" / "plant" / "plant.yaml"
 

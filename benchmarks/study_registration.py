@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import argparse
 
-from iiir import evaluation
+from iiir.figures.style import markdown_table
 from iiir.parts import list_parts
-from iiir.plots import markdown_table
+from iiir.studies import registration as evaluation
 
 
 def main() -> None:

@@ -12,7 +12,7 @@ import sys as _sys
 __version__ = "0.1.0"
 
 # Open3D switches to its WebRTC visualiser when imported in a Jupyter kernel and prints a
-# banner into the cell. iiir draws with Plotly (iiir.views) and never uses that visualiser;
+# banner into the cell. iiir draws with Plotly (iiir.figures.views) and never uses that visualiser;
 # set OPEN3D_DISABLE_WEB_VISUALIZER=false before importing iiir to have it.
 _os.environ.setdefault("OPEN3D_DISABLE_WEB_VISUALIZER", "true")
 

@@ -4,7 +4,7 @@
     ``1`` shrinks sample counts so that notebooks run in seconds under test
     (nbmake); unset or ``0`` runs the paper-sized experiments.
 ``IIIR_FIGURES_DIR``
-    Where :func:`iiir.plots.savefig` and the result records write. Defaults
+    Where :func:`iiir.figures.style.savefig` and the result records write. Defaults
     to ``figures/`` at the repository root for full runs and to
     ``build/figures-fast/`` in fast mode, so a test run never overwrites the
     committed record of the full run.

@@ -10,87 +10,17 @@ cluster (:func:`iiir.parallel.shared_cluster`) unless ``IIIR_SCHEDULER`` names a
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
-from iiir.config import REPO_ROOT, figures_dir
-from iiir.io import atomic_write, write_json
+from iiir.config import REPO_ROOT
 from iiir.parallel import shared_cluster
-from iiir.plots import markdown_table
+from iiir.studies.summary import write_summary
 
 NOTEBOOKS_DIR = REPO_ROOT / "notebooks"
-#: Where a number comes from: a method's output against the twin's truth (or a real data
-#: set's reference); a value we set; a parameter fitted to something (the note says what);
-#: or a twin built to the paper's value.
-KINDS = ("measured", "input", "fitted", "constructed")
 EXECUTED_DIR = REPO_ROOT / "build" / "executed"
-
-
-def record(notebook: str, title: str, rows: list[dict[str, Any]]) -> Path:
-    """Record a notebook's reproduced numbers for ``SUMMARY.md``.
-
-    Parameters
-    ----------
-    notebook : str
-        The notebook's name, e.g. ``"01_calibration"``; one record per notebook.
-    title : str
-        The section heading in the summary.
-    rows : list of dict
-        Each with ``quantity``, ``unit``, ``paper`` (None where the paper has
-        no value), ``reproduced`` (the paper's method on the twin), ``kind``
-        (one of :data:`KINDS`: where the number comes from) and optionally
-        ``improved`` and ``note``. A ``fitted`` row's note names the parameter
-        and what it was fitted to.
-    """
-    for row in rows:
-        missing = {"quantity", "unit", "paper", "reproduced", "kind"} - set(row)
-        if missing:
-            raise ValueError(f"summary row lacks {sorted(missing)}: {row}")
-        if row["kind"] not in KINDS:
-            raise ValueError(f"summary row kind must be one of {', '.join(KINDS)}: {row}")
-        if row["kind"] == "fitted" and not row.get("note"):
-            raise ValueError(f"a fitted row must say what was fitted to what: {row}")
-    return write_json(
-        figures_dir() / f"{notebook}_summary.json",
-        {"notebook": notebook, "title": title, "rows": rows},
-    )
-
-
-def write_summary(folder: Path | None = None) -> Path:
-    """Assemble every ``*_summary.json`` of the folder into ``SUMMARY.md``."""
-    folder = Path(folder) if folder else figures_dir()
-    parts = [
-        "# Reproduced numbers beside the paper's\n",
-        "Written by `python -m iiir.report` from the notebooks' records; "
-        "'reproduced' is the paper's method on the digital twin, 'improved' "
-        "the better method beside it on the same simulated data. The kind says "
-        "where each number comes from: `measured` (a method's output against the "
-        "twin's truth or a real data set's reference), `input` (a value we set), "
-        "`fitted` (a parameter fitted to something; the note says to what) or "
-        "`constructed` (the twin was built to the paper's value: not a reproduction).\n",
-    ]
-    for path in sorted(folder.glob("*_summary.json")):
-        data = json.loads(path.read_text())
-        parts.append(f"\n## {data['title']} (`notebooks/{data['notebook']}.ipynb`)\n\n")
-        rows = [
-            [
-                r["quantity"],
-                r.get("kind"),
-                r["unit"],
-                r["paper"],
-                r["reproduced"],
-                r.get("improved"),
-                r.get("note"),
-            ]
-            for r in data["rows"]
-        ]
-        header = ["quantity", "kind", "unit", "paper", "reproduced", "improved", "note"]
-        parts.append(markdown_table(header, rows))
-    return atomic_write(folder / "SUMMARY.md", "".join(parts))
 
 
 def remove_stale(folder: Path, since: float) -> list[Path]:

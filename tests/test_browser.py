@@ -23,7 +23,7 @@ pytestmark = pytest.mark.skipif(
 )
 
 NOTEBOOKS = sorted(p.name for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
-# notebooks that draw interactive 3D scenes with iiir.views, and how many each
+# notebooks that draw interactive 3D scenes with iiir.figures.views, and how many each
 VIEWS = {
     "02_registration.ipynb": 1,
     "04_time_window.ipynb": 1,

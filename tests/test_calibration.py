@@ -5,14 +5,15 @@ import pytest
 from scipy import stats
 from scipy.spatial.transform import Rotation
 
-from iiir import calibration as cal
 from iiir import paper
 from iiir.frames import apply_transform, make_transform
+from iiir.inspect import calibration as cal
+from iiir.twin import calibration as calib_twin
 
 
 @pytest.fixture(scope="module")
 def twin():
-    return cal.CalibrationTwin()
+    return calib_twin.CalibrationTwin()
 
 
 def _noise_free(twin, n=50, seed=0):
@@ -51,7 +52,7 @@ def test_consistency_the_noise_set_from_table1_gives_table1_back(twin):
     the residual statistics agree: averaged over 40 experiments the LSA residual std of each
     axis matches Table 1. One experiment's std has relative spread 1/sqrt(2(N-4)) = 7 %, the
     average of 40 about 1.1 %; allow 4.5 % (4 standard errors)."""
-    spread = cal.residual_statistics_spread(twin, 100, 40, "lsa", seed=77)
+    spread = calib_twin.residual_statistics_spread(twin, 100, 40, "lsa", seed=77)
     for key in ("x", "y", "z"):
         assert spread[key]["std"].mean() == pytest.approx(paper.TABLE1[key]["std"], rel=0.045)
         # LSA with an intercept leaves residuals of zero mean, as the paper's ~1e-4 values show
@@ -78,7 +79,7 @@ def test_weighted_fit_error_is_chi_square_under_its_cramer_rao_covariance(twin):
 def test_method_ranking_and_efficiency(twin):
     """Over 40 draws, weighted reaches the Cramer-Rao bound (MSE ratio within the Monte Carlo
     error) and beats rigid, which beats the affine LSA."""
-    study = cal.error_study(twin, 100, 40, seed=900)
+    study = calib_twin.error_study(twin, 100, 40, seed=900)
     mse = {k: np.mean(v**2) for k, v in study.items()}
     assert 0.8 < mse["weighted"] / mse["crb"] < 1.25
     assert mse["weighted"] < mse["rigid"] < mse["lsa"]

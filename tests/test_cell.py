@@ -7,9 +7,10 @@ import pytest
 from cli_helpers import run
 from scipy.spatial.transform import Rotation
 
-from iiir.cell import Belt, Cell
 from iiir.frames import invert_transform, make_transform
-from iiir.scanner import ScannerModel, twin_belt2scanner
+from iiir.inspect.cell import Belt, Cell
+from iiir.twin.cell import twin_cell
+from iiir.twin.scanner import ScannerModel, twin_belt2scanner
 
 #: A cell laid out unlike the twin's: the belt along +Y in front of the robot, the scanner
 #: above its entrance, turned to match.
@@ -31,7 +32,7 @@ OTHER = {
 def test_the_twin_cell_knows_its_calibration_not_the_truth():
     """The twin's cell description carries the bundled calibration's result: its belt frame
     is within the calibration's error (about half a millimetre) of the true one, not equal."""
-    cell = Cell.twin()
+    cell = twin_cell()
     truth = twin_belt2scanner(ScannerModel())
     diff = invert_transform(truth) @ cell.belt2scanner()
     shift = np.linalg.norm(diff[:3, 3])
@@ -40,7 +41,7 @@ def test_the_twin_cell_knows_its_calibration_not_the_truth():
 
 
 def test_cell_round_trip(tmp_path):
-    cell = Cell.twin()
+    cell = twin_cell()
     path = cell.save(tmp_path / "cell.json")
     back = Cell.load(path)
     np.testing.assert_allclose(back.scanner2robot, cell.scanner2robot)
@@ -58,7 +59,8 @@ def test_the_belt_frame_follows_the_description():
 
 
 def test_a_calibration_file_may_stand_for_scanner2robot(tmp_path):
-    from iiir.calibration import CalibrationTwin, calibrate
+    from iiir.inspect.calibration import calibrate
+    from iiir.twin.calibration import CalibrationTwin
 
     p, q, _ = CalibrationTwin().simulate(100, seed=3)
     calibrate(p, q, "rigid", n_boot=0).save(tmp_path / "cal.json")
@@ -119,7 +121,7 @@ def test_plan_in_another_cell_with_another_belt_direction(tmp_path):
 def test_plan_with_a_calibration_alone_registers_without_a_belt(tmp_path):
     """No cell: the belt's plane is unknown, so the registration is the general one; the belt's
     motion comes from the options."""
-    from iiir.calibration import Calibration
+    from iiir.inspect.calibration import Calibration
 
     cell = tmp_path / "cell.json"
     cell.write_text(json.dumps(OTHER))

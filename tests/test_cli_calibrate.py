@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from cli_helpers import run
 
-from iiir import calibration as cal
 from iiir.cli import main
+from iiir.inspect import calibration as cal
+from iiir.twin import calibration as calib_twin
 
 HEADER = ",".join(cal.PAIR_COLUMNS)
 
@@ -35,7 +36,7 @@ def test_calibrate_writes_the_documented_json(pairs_csv, tmp_path, capsys, metho
     assert written["method"] == method and written["n"] == 60
     T = np.array(written["scanner2robot"])
     assert T.shape == (4, 4)
-    np.testing.assert_allclose(T, cal.CalibrationTwin().scanner2robot, atol=5.0)
+    np.testing.assert_allclose(T, calib_twin.CalibrationTwin().scanner2robot, atol=5.0)
     for axis in ("x", "y", "z", "euclidean"):
         assert set(written["residuals_mm"][axis]) == {"mean", "std"}
     assert np.array(written["uncertainty"]["covariance"]).shape == (6, 6)

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from cli_helpers import run
 
-from iiir.calibration import Calibration, CalibrationTwin, calibrate
+from iiir.inspect.calibration import Calibration, calibrate
 from iiir.parts import PARTS_DIR
+from iiir.twin.calibration import CalibrationTwin
 
 
 def plan_cli(part, scan, cal, *extra):

@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from iiir import evaluation as ev
+from iiir.studies import registration as ev
+from iiir.twin.cell import twin_cell
 
 
 def test_wrong_model_rows_know_where_the_scanned_part_is():
@@ -53,7 +54,6 @@ def test_summary_counts_match_the_rows():
 
 
 def test_tables_of_the_study():
-    from iiir.cell import Cell
     from iiir.parts import load_part
     from iiir.registration import Model
 
@@ -68,7 +68,7 @@ def test_tables_of_the_study():
     ]
     assert ev.right_up_to(noise) == 0.5
     assert ev.right_up_to([{"noise_scale": 1.0, "right": False}]) is None
-    cell = Cell.twin()
+    cell = twin_cell()
     got = cell.registration_inputs()
     np.testing.assert_array_equal(got["belt2scanner"], cell.belt2scanner())
     np.testing.assert_array_equal(got["viewpoint"], cell.viewpoints_in_scanner)
@@ -115,9 +115,9 @@ def test_the_noise_study_sits_beside_the_twins_row():
         for m in ("reference", "prior")
     ]
     rec = ev.registration_records(summary, study, rows)
-    assert rec[0]["quantity"].startswith("twin: right pose")
-    assert rec[1]["quantity"] == "twin: right pose, the scanner's noise scaled down"
-    assert rec[1]["kind"] == "measured" and rec[1]["reproduced"] == 0.5
-    assert "x0.1: 0.50, x1: 0.00" in rec[1]["note"] and "at no scale tried" in rec[1]["note"]
-    assert "median 0.80" in rec[1]["note"]
+    assert rec[0].quantity.startswith("twin: right pose")
+    assert rec[1].quantity == "twin: right pose, the scanner's noise scaled down"
+    assert rec[1].kind == "measured" and rec[1].reproduced == 0.5
+    assert "x0.1: 0.50, x1: 0.00" in rec[1].note and "at no scale tried" in rec[1].note
+    assert "median 0.80" in rec[1].note
     assert len(ev.registration_records(summary, study)) == len(rec) - 1

@@ -6,15 +6,17 @@ import json
 import numpy as np
 import pytest
 
-from iiir import paper, scene
-from iiir.camera import CameraModel, Lighting, PlateFace, model2camera, project_point, render
+from iiir import paper
 from iiir.cli import main
 from iiir.frames import make_transform
-from iiir.inspection import area_mm2, measure_mark, table2
-from iiir.motion import ErrorModel, belt_displacement, quantise, servo_response
+from iiir.inspect.measure import area_mm2, measure_mark, table2
+from iiir.inspect.targeting import camera_pose
 from iiir.parts import load_part
-from iiir.pipeline import run_inspection
-from iiir.targeting import camera_pose
+from iiir.twin import scene
+from iiir.twin.camera import CameraModel, Lighting, PlateFace, model2camera, project_point, render
+from iiir.twin.cell import twin_cell
+from iiir.twin.inspection import run_inspection
+from iiir.twin.motion import ErrorModel, belt_displacement, quantise, servo_response
 
 TRUE_AREA = paper.MARK_AREA_MM2
 
@@ -204,7 +206,7 @@ def test_improved_beats_the_paper_on_the_same_run(plate):
 
 def test_the_loop_delay_is_identified_from_a_known_excitation():
     """A simulated doublet response with dead time 25 ms, lag 12 ms and a drifting part."""
-    from iiir.servo import identify_delay, step_response
+    from iiir.inspect.servo import identify_delay, step_response
 
     tc = np.arange(0.0, 0.6, 1 / 60)
     u = np.where((tc >= 0.05) & (tc < 0.2), 0.4, np.where((tc >= 0.2) & (tc < 0.35), -0.4, 0.0))
@@ -228,7 +230,7 @@ def test_same_seed_same_summary(plate):
 
 
 def test_a_saved_run_loads_back(plate, tmp_path):
-    from iiir.pipeline import InspectionRun
+    from iiir.inspect.run import InspectionRun
 
     run = run_inspection(plate, seed=6, method="improved", max_images=3)
     run.save(tmp_path / "run")
@@ -302,9 +304,8 @@ def test_cli_inspect_twice_gives_byte_identical_summaries(tmp_path):
 
 def test_cli_inspect_where_no_inspection_is_possible_exits_1(tmp_path, capsys):
     """A cell whose robot cannot reach the belt: a status, exit 1, not a bad-input error."""
-    from iiir.cell import Cell
 
-    cell = Cell.twin()
+    cell = twin_cell()
     s2r = cell.scanner2robot.copy()
     s2r[1, 3] += 4000.0  # the scanner and the belt 4 m to the side of the robot
     belt = dataclasses.replace(cell.belt, point_in_robot=cell.belt.point_in_robot + [0, 4000, 0])

@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 import iiir
-from iiir import scene
-from iiir.camera import CameraModel
-from iiir.execution import InspectionTwin
+from iiir.inspect.run import inspect_part
 from iiir.io import dumps_json
-from iiir.motion import ErrorModel
 from iiir.parts import load_part
-from iiir.pipeline import inspect_part
+from iiir.twin import scene
+from iiir.twin.camera import CameraModel
+from iiir.twin.inspection import InspectionTwin
+from iiir.twin.motion import ErrorModel
 
 PACKAGE = Path(iiir.__file__).parent
 #: The twin's own modules: no method may import them.

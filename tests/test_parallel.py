@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 from dask.distributed import LocalCluster
 
-from iiir import evaluation, parallel, studies
+from iiir import parallel
 from iiir.parts import load_part
+from iiir.studies import inspection as inspection_study
+from iiir.studies import normal as normal_study
+from iiir.studies import registration as evaluation
 
 
 def _same(a, b):
@@ -73,10 +76,10 @@ def test_registration_study_on_a_cluster_equals_the_serial_run(cluster, monkeypa
 def test_inspection_runs_on_a_cluster_equal_the_serial_runs(cluster, monkeypatch):
     plate = load_part("plate")
     monkeypatch.setenv("IIIR_SCHEDULER", "serial")
-    serial = studies.inspection_runs(plate, [0, 1], ("paper", "improved"), max_images=4)
+    serial = inspection_study.inspection_runs(plate, [0, 1], ("paper", "improved"), max_images=4)
     monkeypatch.setenv("IIIR_SCHEDULER", cluster.scheduler_address)
     parallel.close()
-    spread = studies.inspection_runs(plate, [0, 1], ("paper", "improved"), max_images=4)
+    spread = inspection_study.inspection_runs(plate, [0, 1], ("paper", "improved"), max_images=4)
     for m in ("paper", "improved"):
         for a, b in zip(serial[m], spread[m], strict=True):
             assert a.status == b.status == "ok"
@@ -88,25 +91,25 @@ def test_inspection_runs_on_a_cluster_equal_the_serial_runs(cluster, monkeypatch
 
 
 def test_calibration_and_normal_trials_on_a_cluster_equal_the_serial_ones(cluster, monkeypatch):
-    from iiir import calibration as cal
+    from iiir.twin import calibration as calib_twin
 
-    twin = cal.CalibrationTwin()
+    twin = calib_twin.CalibrationTwin()
     plate = load_part("plate")
     monkeypatch.setenv("IIIR_SCHEDULER", "serial")
-    serial = cal.error_study(twin, 30, 6, seed=5)
-    normals = evaluation.normal_trials(plate, [20.0], [0, 1])
+    serial = calib_twin.error_study(twin, 30, 6, seed=5)
+    normals = normal_study.normal_trials(plate, [20.0], [0, 1])
     monkeypatch.setenv("IIIR_SCHEDULER", cluster.scheduler_address)
     parallel.close()
-    spread = cal.error_study(twin, 30, 6, seed=5)
+    spread = calib_twin.error_study(twin, 30, 6, seed=5)
     assert serial.keys() == spread.keys() and len(serial["lsa"]) == 6
     for k in serial:
         np.testing.assert_array_equal(serial[k], spread[k])
-    _same(normals, evaluation.normal_trials(plate, [20.0], [0, 1]))
+    _same(normals, normal_study.normal_trials(plate, [20.0], [0, 1]))
 
 
 def test_signature_studies_on_a_cluster_equal_the_serial_ones(cluster, monkeypatch):
-    from iiir import signature_study as st
     from iiir import signatures as S
+    from iiir.studies import signatures as st
 
     images = st.load_mpeg7(classes=st.FAST_CLASSES[:6])
     blobs = {c: [S.blob_from_image(img) for _, img in v] for c, v in images.items()}

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from iiir import paper, shapes
+from iiir import paper
 from iiir.frames import angles_from_normal
-from iiir.parts import PARTS_DIR, list_parts, load_part
+from iiir.parts import PARTS_DIR, list_parts, load_part, shapes
 
 
 def test_the_library_has_the_required_parts():

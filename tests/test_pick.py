@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 import iiir
-from iiir import kwon
 from iiir.cli import main
-from iiir.kwon_study import run_pick
-from iiir.pickcell import BELT_Z, PickErrors, PickLink, PickTwin
-from iiir.scara import Scara
+from iiir.kinematics.scara import Scara
+from iiir.pick import kwon
+from iiir.studies.pick import run_pick
+from iiir.twin.pickcell import BELT_Z, PickErrors, PickLink, PickTwin
 
 # --------------------------------------------------------------------------- the SCARA
 

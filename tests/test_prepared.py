@@ -10,10 +10,10 @@ import sys
 import numpy as np
 import pytest
 
-from iiir import evaluation
 from iiir.parts import load_part
 from iiir.registration import Model, prepared, register, search, symmetry
 from iiir.registration import model as model_module
+from iiir.studies import registration as evaluation
 
 
 def _bracket() -> Model:

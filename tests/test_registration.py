@@ -8,10 +8,8 @@ import open3d as o3d
 import pytest
 from scipy.spatial.transform import Rotation
 
-from iiir import evaluation
-from iiir.cell import Belt, Cell
-from iiir.depthcam import DepthCameraModel, depth_scan_part
 from iiir.frames import apply_transform, make_transform, perpendicular
+from iiir.inspect.cell import Belt, Cell
 from iiir.parts import list_parts, load_part
 from iiir.registration import (
     Model,
@@ -38,9 +36,12 @@ from iiir.registration.scanstats import (
 )
 from iiir.registration.verify import MIN_EVIDENCE, MIN_LOG_LR, MIN_TWIN_LOG_LR, Scorer
 from iiir.registration.visibility import seen_through
-from iiir.scanner import scan_part
+from iiir.studies import registration as evaluation
+from iiir.twin.cell import scanner_for, twin_cell
+from iiir.twin.depthcam import DepthCameraModel, depth_scan_part
+from iiir.twin.scanner import scan_part
 
-CELL = Cell.twin()
+CELL = twin_cell()
 
 
 @pytest.fixture(scope="module")
@@ -676,7 +677,7 @@ def test_another_cell_with_another_belt_direction(models):
     belt = Belt(np.array([300.0, -900.0, 120.0]), np.array([0, 0, 1.0]), np.array([0, 1.0, 0]), 25)
     cell = Cell(s2r, belt, viewpoints_in_scanner=CELL.viewpoints_in_scanner, robot="abb_irb2400")
     part = load_part("bracket")
-    scan = scan_part(part, seed=5, scanner=cell.scanner_twin())
+    scan = scan_part(part, seed=5, scanner=scanner_for(cell))
     res = _register(_model(models, "bracket"), scan, cell=cell)
     assert res.method == "prior" and res.status == "ok", res.reason
     e = _errors(res, scan, _model(models, "bracket"), part)

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from iiir import calibration as cal
 from iiir.config import DATASETS_DIR, REPO_ROOT
+from iiir.inspect import calibration as cal
+from iiir.twin import calibration as calib_twin
 
 NOTEBOOKS = sorted((REPO_ROOT / "notebooks").glob("*.ipynb"))
 
@@ -50,11 +51,11 @@ def test_dataset_checksums(digest, name):
 
 def test_bundled_calibration_data_regenerate_from_the_twin():
     p, q = cal.read_pairs(DATASETS_DIR / "calibration" / "pairs_n100_seed0.csv")
-    p2, q2, _ = cal.CalibrationTwin().simulate(100, seed=0)
+    p2, q2, _ = calib_twin.CalibrationTwin().simulate(100, seed=0)
     np.testing.assert_allclose(p, p2, atol=1e-6)
     np.testing.assert_allclose(q, q2, atol=1e-6)
     truth = json.loads((DATASETS_DIR / "calibration" / "truth_seed0.json").read_text())
-    np.testing.assert_allclose(truth["scanner2robot"], cal.CalibrationTwin().scanner2robot)
+    np.testing.assert_allclose(truth["scanner2robot"], calib_twin.CalibrationTwin().scanner2robot)
 
 
 def test_every_dataset_file_is_checksummed():

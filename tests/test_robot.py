@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-import iiir.ik
-from iiir import motion
+import iiir.kinematics.ik
 from iiir.cli import main
 from iiir.frames import make_transform, normal_from_angles
-from iiir.robot import ROBOTS_DIR, Robot
-from iiir.targeting import camera_pose
-from iiir.timing import reachable_interval
+from iiir.inspect.targeting import camera_pose
+from iiir.inspect.timing import reachable_interval
+from iiir.kinematics.robot import ROBOTS_DIR, Robot
+from iiir.twin import motion
 
 
 def _published_joints(name):
@@ -158,7 +158,7 @@ def test_the_closed_form_path_equals_the_numerical_one(irb, monkeypatch):
     poses = _following(300)
     q0 = irb.ik(poses[:1] @ irb.flange2camera).joints[0]
     fast = irb.ik_trajectory(poses, "camera", q_start=q0)
-    monkeypatch.setattr(iiir.ik, "trajectory_closed_form", lambda *a: None)
+    monkeypatch.setattr(iiir.kinematics.ik, "trajectory_closed_form", lambda *a: None)
     slow = irb.ik_trajectory(poses, "camera", q_start=q0)
     assert fast.success.all() and slow.success.all()
     np.testing.assert_allclose(fast.joints, slow.joints, atol=1e-6)
@@ -190,7 +190,7 @@ def test_a_path_that_leaves_the_reach_is_tracked_by_the_closed_form(name, monkey
     def no_numerical(*a, **k):
         raise AssertionError("the numerical path was taken")
 
-    monkeypatch.setattr(iiir.ik, "_coarse_to_fine", no_numerical)
+    monkeypatch.setattr(iiir.kinematics.ik, "_coarse_to_fine", no_numerical)
     res = robot.ik_trajectory(poses, "camera", q_start=q0)
     assert not res.success[20:25].any()
     assert res.success[:20].all() and res.success[25:].all()

@@ -8,7 +8,8 @@ import pytest
 
 from iiir.frames import apply_transform, invert_transform
 from iiir.parts import load_part
-from iiir.scanner import Scan, ScannerModel, read_scan, scan_part
+from iiir.registration.scan import Scan, read_scan
+from iiir.twin.scanner import ScannerModel, TwinScan, scan_part
 
 
 @pytest.fixture(scope="module")
@@ -54,8 +55,9 @@ def test_save_and_read_round_trip(tmp_path, box):
     scan = scan_part(box, seed=1)
     for ext in (".ply", ".pcd", ".xyz"):
         path, truth = scan.save(tmp_path / f"scan{ext}")
-        back = read_scan(path)
+        back = TwinScan.load(path)
         assert np.array_equal(Scan.load(path).points_in_scanner, back.points_in_scanner)
+        assert not hasattr(Scan.load(path), "model2scanner")  # a method's scan holds no truth
         np.testing.assert_allclose(back.points_in_scanner, scan.points_in_scanner, atol=1e-4)
         np.testing.assert_allclose(back.model2scanner, scan.model2scanner)
         np.testing.assert_allclose(back.viewpoints_in_scanner, scan.viewpoints_in_scanner)

@@ -3,23 +3,27 @@
 import numpy as np
 import pytest
 
-from iiir import studies
-from iiir.cell import Cell
+from iiir.inspect.plan import PlanSettings, plan_inspection
+from iiir.inspect.timing import box_window
+from iiir.kinematics.robot import Robot
 from iiir.parts import load_part
-from iiir.pipeline import PlanSettings, plan_inspection
-from iiir.robot import Robot
-from iiir.scanner import scan_part
-from iiir.timing import box_window
+from iiir.studies import calibration as calibration_study
+from iiir.studies import inspection as inspection_study
+from iiir.studies import normal as normal_study
+from iiir.studies import robot as robot_study
+from iiir.studies import window as window_study
+from iiir.twin.cell import twin_cell
+from iiir.twin.scanner import scan_part
 
 
 def test_window_trials_rows_are_the_box_and_robot_windows_of_each_placement():
-    plate, cell = load_part("plate"), Cell.twin()
+    plate, cell = load_part("plate"), twin_cell()
     settings = PlanSettings(dt_s=0.5)
     speeds = [33.8, 67.6]
-    rows, placed = studies.window_trials(
+    rows, placed = window_study.window_trials(
         plate, cell, "abb_irb2400", settings, [500, 501], speeds, cell.working_range_x_mm
     )
-    assert placed == 2 and rows.shape == (4, len(studies.WINDOW_COLUMNS))
+    assert placed == 2 and rows.shape == (4, len(window_study.WINDOW_COLUMNS))
     np.testing.assert_array_equal(rows[:, 0], [33.8, 33.8, 67.6, 67.6])  # speed by speed
     # the second placement at the first speed, by hand
     plan = plan_inspection(
@@ -34,10 +38,10 @@ def test_window_trials_rows_are_the_box_and_robot_windows_of_each_placement():
 
 def test_inspection_runs_keep_seeds_and_methods_apart():
     plate = load_part("plate")
-    runs = studies.inspection_runs(plate, [3, 4], ("paper", "improved"), max_images=3)
+    runs = inspection_study.inspection_runs(plate, [3, 4], ("paper", "improved"), max_images=3)
     assert [len(runs[m]) for m in ("paper", "improved")] == [2, 2]
     assert all(r.method == m for m in runs for r in runs[m])
-    again = studies.inspection_runs(plate, [4], ("improved",), max_images=3)["improved"][0]
+    again = inspection_study.inspection_runs(plate, [4], ("improved",), max_images=3)["improved"][0]
     np.testing.assert_array_equal(again.areas_mm2, runs["improved"][1].areas_mm2)
 
 
@@ -49,12 +53,12 @@ def test_window_medians_and_records_come_from_the_rows():
             [67.6, 0.5, 5.5, 5.0, 1.0, 21.0, 20.0],
         ]
     )
-    table = studies.window_medians(rows)
+    table = window_study.window_medians(rows)
     assert table == [
         [33.8, 2.0, 13.0, 11.0, 3.0, 53.0, 50.0],
         [67.6, 0.5, 5.5, 5.0, 1.0, 21.0, 20.0],
     ]
-    assert len(studies.WINDOW_HEADER) == rows.shape[1]
+    assert len(window_study.WINDOW_HEADER) == rows.shape[1]
 
     class W:  # a window's ends
         def __init__(self, t1, t2):
@@ -63,10 +67,10 @@ def test_window_medians_and_records_come_from_the_rows():
     class P:  # what window_records reads of a plan
         box, robot = W(9.64, 27.39), W(17.5, 58.0)
 
-    rec = studies.window_records(P(), rows, 33.8)
-    assert [r["kind"] for r in rec] == ["input", "measured", "measured"]
-    assert rec[1]["reproduced"] == "9.64 / 27.39" and rec[1]["improved"] == "17.50 / 58.00"
-    assert rec[2]["reproduced"] == 11.0 and rec[2]["improved"] == 50.0
+    rec = window_study.window_records(P(), rows, 33.8)
+    assert [r.kind for r in rec] == ["input", "measured", "measured"]
+    assert rec[1].reproduced == "9.64 / 27.39" and rec[1].improved == "17.50 / 58.00"
+    assert rec[2].reproduced == 11.0 and rec[2].improved == 50.0
 
 
 def test_window_figures_draw_what_they_are_given():
@@ -87,12 +91,12 @@ def test_window_figures_draw_what_they_are_given():
 
 
 def test_follow_window_solves_every_pose_of_the_plan():
-    plate, cell = load_part("plate"), Cell.twin()
+    plate, cell = load_part("plate"), twin_cell()
     robot = Robot("abb_irb2400")
     plan = plan_inspection(
         plate, scan_part(plate, seed=0).points_in_scanner, cell, robot, PlanSettings(dt_s=0.5)
     )
-    tt, path, ik, vel = studies.follow_window(robot, plan, 33.8, rate_hz=10.0)
+    tt, path, ik, vel = window_study.follow_window(robot, plan, 33.8, rate_hz=10.0)
     assert len(tt) == len(path) == len(ik.joints) == len(vel)
     np.testing.assert_allclose(np.diff(tt), 0.1)
     assert ik.success.all() and ik.position_error_mm.max() < 1e-3
@@ -133,10 +137,10 @@ def test_normal_tables_from_known_rows():
         {"method": "weighted", "radius_mm": 20.0, "angle_deg": np.nan},  # a failed fit
         {"method": "weighted", "radius_mm": 20.0, "angle_deg": 2.0},
     ]
-    table, model = studies.normal_by_radius(rows, [20.0])
+    table, model = normal_study.normal_by_radius(rows, [20.0])
     assert model == pytest.approx(np.sqrt((0.09 + 0.16) / 2))
     assert table == [[20.0, pytest.approx(np.sqrt(12.5)), pytest.approx(2.0)]]
-    header, cam = studies.normal_to_camera(250.0, [1.0])
+    header, cam = normal_study.normal_to_camera(250.0, [1.0])
     assert len(header) == 4
     np.testing.assert_allclose(
         cam[0],
@@ -147,13 +151,13 @@ def test_normal_tables_from_known_rows():
             100 * (1 - np.cos(np.radians(1))),
         ],
     )
-    rec = studies.normal_records(0.6, 0.2, (-44.5, 28.3), (-45.1, 28.4))
-    assert [r["kind"] for r in rec] == ["measured", "constructed"]
-    assert rec[1]["reproduced"] == "-44.50 / 28.30"
+    rec = normal_study.normal_records(0.6, 0.2, (-44.5, 28.3), (-45.1, 28.4))
+    assert [r.kind for r in rec] == ["measured", "constructed"]
+    assert rec[1].reproduced == "-44.50 / 28.30"
 
 
 def test_normal_robustness_runs_each_setting():
-    curves = studies.normal_robustness(load_part("plate"), [1.0], [0.5], [400])
+    curves = normal_study.normal_robustness(load_part("plate"), [1.0], [0.5], [400])
     assert list(curves) == ["noise (x Table 1)", "outliers (%)"]
     for c in curves.values():
         assert len(c["values"]) == len(c["lsa"]) == len(c["model"]) == 1
@@ -169,19 +173,19 @@ def test_normal_robustness_runs_each_setting():
 def test_robot_studies_against_what_they_must_give():
     plate = load_part("plate")
     robot = Robot("abb_irb2400")
-    cam0 = studies.plate_camera_start(plate)
+    cam0 = robot_study.plate_camera_start(plate)
     # the camera sits at the stand-off along the target's normal and looks back at it
-    from iiir import scene
+    from iiir.twin import scene
 
     m2r = scene.belt2robot(0.0) @ plate.model2belt(0.0, 0.0, 0.0)
     target = m2r[:3, :3] @ plate.target_in_model + m2r[:3, 3]
     normal = m2r[:3, :3] @ plate.normal_in_model
     np.testing.assert_allclose(cam0[:3, 3], target + plate.standoff_mm * normal, atol=1e-9)
-    t, path, ik, vel = studies.follow_interval(robot, cam0, -100.0, 100.0, 33.8, rate_hz=10.0)
+    t, path, ik, vel = robot_study.follow_interval(robot, cam0, -100.0, 100.0, 33.8, rate_hz=10.0)
     assert path[0, 0, 3] == pytest.approx(-100.0) and ik.success.all()
     np.testing.assert_allclose(np.diff(path[:, 0, 3]), 3.38, atol=1e-9)
-    t, path, ik, vel = studies.follow_interval(robot, cam0, -50.0, 50.0, 33.8, rate_hz=60.0)
-    st = studies.encoder_lag_study(robot, ik.joints, path, 60.0, [2**12, 2**20], [0.0, 0.032])
+    t, path, ik, vel = robot_study.follow_interval(robot, cam0, -50.0, 50.0, 33.8, rate_hz=60.0)
+    st = robot_study.encoder_lag_study(robot, ik.joints, path, 60.0, [2**12, 2**20], [0.0, 0.032])
     # finer encoders, smaller errors; the sampled first-order lag trails a ramp by
     # V dt / (1 - exp(-dt / tau)) once settled (about V (tau + dt / 2))
     assert st["encoder_position_rms_mm"][1] < st["encoder_position_rms_mm"][0]
@@ -189,25 +193,28 @@ def test_robot_studies_against_what_they_must_give():
     lag = 33.8 * (1 / 60) / (1 - np.exp(-1 / 60 / 0.032))
     assert st["lag_position_mean_mm"][1] == pytest.approx(lag, rel=0.02)
     xs = np.arange(-300.0, 300.0, 50.0)
-    curves, rows = studies.placement_study(robot, cam0, [-50.0, 0.0], xs, 33.8)
+    curves, rows = robot_study.placement_study(robot, cam0, [-50.0, 0.0], xs, 33.8)
     assert list(curves) == [-50.0, 0.0] and all(len(c) == len(xs) for c in curves.values())
-    assert [r[0] for r in rows] == [-50.0, 0.0] and len(rows[0]) == len(studies.PLACEMENT_HEADER)
-    rec = studies.robot_records(-1570.0, 1340.0, ik, np.array([0.2, 0.4]))
-    assert rec[0]["reproduced"] == 2910.0 and rec[2]["reproduced"] == 0.4
+    assert [r[0] for r in rows] == [-50.0, 0.0] and len(rows[0]) == len(
+        robot_study.PLACEMENT_HEADER
+    )
+    rec = robot_study.robot_records(-1570.0, 1340.0, ik, np.array([0.2, 0.4]))
+    assert rec[0].reproduced == 2910.0 and rec[2].reproduced == 0.4
 
 
 def test_calibration_tables_and_records():
-    from iiir import calibration as cal
     from iiir import figures, paper
+    from iiir.inspect import calibration as cal
+    from iiir.twin import calibration as calib_twin
 
-    twin = cal.CalibrationTwin()
+    twin = calib_twin.CalibrationTwin()
     p, q, _ = twin.simulate(60, seed=1)
     fits = {m: cal.calibrate(p, q, m, n_boot=5, seed=0) for m in ("lsa", "weighted")}
-    rows = studies.table1_rows(fits["lsa"].residuals_mm)
+    rows = calibration_study.table1_rows(fits["lsa"].residuals_mm)
     assert [r[0] for r in rows] == ["X", "Y", "Z", "Euclidean"]
     assert rows[0][1] == paper.TABLE1["x"]["mean"]
     assert rows[2][4] == fits["lsa"].residuals_mm["z"]["std"]
-    methods = studies.calibration_methods(fits, twin)
+    methods = calibration_study.calibration_methods(fits, twin)
     assert [m[0] for m in methods] == ["lsa", "weighted"]
     assert methods[0][5] == pytest.approx(twin.error_of(fits["lsa"].scanner2robot)["rms"])
     by_x = {
@@ -218,10 +225,10 @@ def test_calibration_tables_and_records():
             "crb": np.array([0.5]),
         }
     }
-    curves = studies.calibration_error_curves(by_x)
+    curves = calibration_study.calibration_error_curves(by_x)
     assert curves["lsa"] == [pytest.approx(np.sqrt(12.5))] and curves["crb"] == [0.5]
-    rec = studies.calibration_records(fits["lsa"], fits["weighted"], twin, by_x[10], 2)
-    kinds = [r["kind"] for r in rec]
+    rec = calibration_study.calibration_records(fits["lsa"], fits["weighted"], twin, by_x[10], 2)
+    kinds = [r.kind for r in rec]
     assert kinds[:8] == ["measured", "fitted"] * 3 + ["fitted", "fitted"] and len(rec) == 10
     res = cal.residuals(p, q, fits["lsa"].scanner2robot)
     figs = figures.residual_histograms(res, paper.TABLE1)
@@ -231,13 +238,15 @@ def test_calibration_tables_and_records():
         "01_fig5_error_z",
         "01_fig6_error_euclidean",
     ]
-    lines = studies.table1_spread_lines(cal.residual_statistics_spread(twin, 60, 5, "lsa"))
+    lines = calibration_study.table1_spread_lines(
+        calib_twin.residual_statistics_spread(twin, 60, 5, "lsa")
+    )
     assert len(lines) == 5 and lines[0].startswith("x")
 
 
 def test_calibration_anisotropy_sets_the_depth_noise():
-    by_k = studies.calibration_anisotropy([1.0, 4.0], trials=3, n=40)
-    curves = studies.calibration_error_curves(by_k)
+    by_k = calibration_study.calibration_anisotropy([1.0, 4.0], trials=3, n=40)
+    curves = calibration_study.calibration_error_curves(by_k)
     # more depth noise, larger errors for every fit and for the bound
     assert all(c[1] > c[0] for c in curves.values())
 
@@ -245,8 +254,9 @@ def test_calibration_anisotropy_sets_the_depth_noise():
 def test_plant_run_helpers(tmp_path):
     import sqlite3
 
-    from iiir import plantctl
-    from iiir.statusdb import query
+    from iiir.line import control as plantctl
+    from iiir.studies import line as line_study
+    from iiir.line.statusdb import query
 
     events = [
         {"station": "insp1", "kind": "station lost", "time": 9.0},  # before the kill
@@ -255,17 +265,17 @@ def test_plant_run_helpers(tmp_path):
         {"station": "insp1", "kind": "station lost", "time": 10.4},
         {"station": "insp1", "kind": "station lost", "time": 11.0},
     ]
-    assert plantctl.detection_delay(events, "insp1", 10.0) == pytest.approx(0.4)
+    assert line_study.detection_delay(events, "insp1", 10.0) == pytest.approx(0.4)
     with pytest.raises(ValueError, match="no loss of 'insp2'"):
-        plantctl.detection_delay(events, "insp2", 10.0)
-    assert plantctl.steps_per_station(events, ["insp1", "insp2", "pick1"]) == {
+        line_study.detection_delay(events, "insp2", 10.0)
+    assert line_study.steps_per_station(events, ["insp1", "insp2", "pick1"]) == {
         "insp1": 1,
         "insp2": 1,
         "pick1": 0,
     }
     parts = {"done": 8, "total": 8, "lost": 0, "done_twice": 0}
-    rec = plantctl.supervisor_records(0.4, parts)
-    assert [r["reproduced"] for r in rec] == [0.4, 8] and "done twice 0" in rec[1]["note"]
+    rec = line_study.supervisor_records(0.4, parts)
+    assert [r.reproduced for r in rec] == [0.4, 8] and "done twice 0" in rec[1].note
     db = tmp_path / "s.sqlite"
     con = sqlite3.connect(db)
     con.execute("CREATE TABLE t (a INTEGER, b TEXT)")
@@ -279,7 +289,7 @@ def test_plant_run_helpers(tmp_path):
 
 
 def test_signature_tables_from_known_rates():
-    from iiir import signature_study as st
+    from iiir.studies import signatures as st
 
     roc = {95.0: {"tolerance": 0.5, "leave_one_out_top1": 0.26, "leave_one_object_out_void": 0.9}}
     assert st.roc_lines(roc) == [
@@ -308,12 +318,12 @@ def test_signature_tables_from_known_rates():
     twin = {"paper": (0.97, 0.8), "improved": (1.0, 1.0)}
     times = {"paper": 2.0, "improved": 1.0, "matchShapes": 10.0}
     rec = st.signature_records(loo, held, twin, times, 60)
-    assert rec[0]["reproduced"] == pytest.approx(26.0) and rec[0]["improved"] == pytest.approx(95.0)
-    assert rec[-1]["reproduced"] == 500.0 and "100/s" in rec[-1]["note"]
+    assert rec[0].reproduced == pytest.approx(26.0) and rec[0].improved == pytest.approx(95.0)
+    assert rec[-1].reproduced == 500.0 and "100/s" in rec[-1].note
 
 
 def test_pick_tables_and_records():
-    from iiir import kwon_study as ks
+    from iiir.studies import pick as ks
 
     table = [
         {m: (0.1 * (k + 1), 0.5 * (k + 1)) for k, m in enumerate(ks.PLANAR_METHODS)},
@@ -335,5 +345,5 @@ def test_pick_tables_and_records():
         24.8,
         runs,
     )
-    assert [r["kind"] for r in rec] == ["measured", "measured"] + ["constructed"] * 3 + ["measured"]
-    assert rec[5]["improved"] == again[1]["picked"]
+    assert [r.kind for r in rec] == ["measured", "measured"] + ["constructed"] * 3 + ["measured"]
+    assert rec[5].improved == again[1]["picked"]

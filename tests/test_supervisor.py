@@ -13,11 +13,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-from iiir import plantctl
 from iiir.cli import main
-from iiir.plant import load_plant
-from iiir.rules import compile_condition, evaluate
-from iiir.statusdb import StatusDB, read_status
+from iiir.line import control as plantctl
+from iiir.line.plant import load_plant
+from iiir.line.rules import compile_condition, evaluate
+from iiir.line.statusdb import StatusDB, read_status
 
 DEMO = Path(__file__).resolve().parents[1] / "datasets" / "plant" / "plant.yaml"
 
@@ -240,7 +240,7 @@ def test_access_needs_a_user_and_only_the_supervisor_may_act(plant):
     p = load_plant(cfg)
     from asyncua import ua
 
-    from iiir.station import NAMESPACE
+    from iiir.line.station import NAMESPACE
 
     async def attempt(user, password=None):
         client = await plantctl.session(p, "insp1", user, password)
@@ -306,7 +306,7 @@ def test_a_stations_worker_dies_with_its_station():
     script = (
         "import os, sys, time\n"
         "from concurrent.futures import ProcessPoolExecutor\n"
-        "from iiir.station import _die_with_parent\n"
+        "from iiir.line.station import _die_with_parent\n"
         "pool = ProcessPoolExecutor(1, initializer=_die_with_parent, initargs=(os.getpid(),))\n"
         "print(pool.submit(os.getpid).result(), flush=True)\n"
         "time.sleep(60)\n"

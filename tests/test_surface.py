@@ -4,10 +4,10 @@ judged early."""
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from iiir import evaluation
 from iiir.frames import make_transform
 from iiir.registration import quiet_open3d, register
 from iiir.registration.surface import GIVE_UP_AFTER, SurfaceObjective, refine_surface
+from iiir.studies import registration as evaluation
 
 
 def _linearisations(monkeypatch):

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from iiir.frames import make_transform, normal_from_angles
+from iiir.inspect.targeting import angle_deg, camera_pose, fit_normal_lsa, locate_target
 from iiir.parts import load_part
-from iiir.targeting import angle_deg, camera_pose, fit_normal_lsa, locate_target
 
 NOISE = np.array([1.00, 0.85, 1.96])  # the scanner's per-point noise (Table 1), per axis of S
 

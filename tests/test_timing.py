@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from iiir.timing import box_window, carried_poses, window_times
+from iiir.inspect.timing import box_window, carried_poses, window_times
 
 
 def test_eqs_9_to_11_hand_computed():
@@ -62,8 +62,8 @@ def test_a_short_run_at_the_edge_of_the_reach_is_found():
     run is found; before, the multi-start IK missed the first pose near the edge of the
     reach and the plan said the robot reaches no camera pose (one-off: 1 of 18 random
     cells). Every pose in the window is reproduced by forward kinematics within the limits."""
-    from iiir.robot import Robot
-    from iiir.timing import robot_window
+    from iiir.inspect.timing import robot_window
+    from iiir.kinematics.robot import Robot
 
     robot = Robot("ur5")
     # the plan's camera pose for the plate in that cell, as `iiir plan` wrote it

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from iiir import views
+from iiir.figures import views
 from iiir.frames import make_transform
 
 

@@ -20,7 +20,7 @@ best pose's residuals say (model and part differ, too). When the scanner's
 noise is known (``noise_mm``), it replaces the scan's own estimate. None of
 the thresholds below is a property of one scanner: they were calibrated on a
 labelled study that mixes the stereo twin, a depth-camera twin and real
-range scans (``iiir.evaluation.decision_study``; notebook 02).
+range scans (``iiir.studies.registration.decision_study``; notebook 02).
 """
 
 from __future__ import annotations

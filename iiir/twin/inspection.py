@@ -1,0 +1,309 @@
+"""The inspection twin: the cell a method inspects in, with its truth kept to itself.
+
+:class:`InspectionTwin` builds everything the twin knows (the part's true
+pose on the belt, the belt's true motion, the scanner's true mounting, the
+camera's true lens, the real arm's joint offsets, the error sources) and hands
+a method only what a real cell would: :meth:`InspectionTwin.knowledge` (the
+scan's points, the calibration experiment's measured pairs, the cell
+description, the camera's calibrated intrinsics) and
+:meth:`InspectionTwin.link`, a :class:`iiir.inspect.messages.CellLink`.
+
+The link runs the controller at the camera's 60 Hz. A joint command reaches
+the arm after the controller's latency, the joints follow it through a
+first-order servo lag, the encoders quantise what they read, and the camera's
+actual pose is the forward kinematics of the executed joints on the real arm
+(with its joint zero offsets). Every 60 Hz frame is rendered from that pose
+and the part's true pose (exposure with motion blur, the lighting, noise) and
+delivered after the camera's readout and processing time, with its
+timestamp's error; feedback frames in the region of interest the method asked
+for, inspection frames whole.
+
+The truth lives in private copies made at construction: the poisoning test
+(tests/test_knowledge_boundary.py) sets every public truth field to NaN after
+construction and checks that nothing a method returns changes.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from iiir import paper
+from iiir.frames import make_transform
+from iiir.inspect.cell import Cell
+from iiir.inspect.measure import table2
+from iiir.inspect.messages import Frame, Knowledge, Tick
+from iiir.inspect.run import InspectionRun, inspect_part
+from iiir.kinematics.robot import Robot
+from iiir.parts import Part
+from iiir.twin.calibration import CalibrationTwin
+from iiir.twin.camera import CameraModel, Lighting, PlateFace, model2camera, render
+from iiir.twin.cell import scanner_for, twin_cell
+from iiir.twin.motion import ErrorModel, belt_displacement, quantise
+from iiir.twin.scanner import ScannerModel, scan_part
+
+#: The controller's and the camera's rate (Hz): the paper's 60 fps (one source: iiir.paper).
+RATE_HZ = paper.CAMERA_FPS
+
+
+@dataclass(frozen=True)
+class _Truth:
+    """What only the twin knows (private: copied at construction)."""
+
+    scanner2robot: np.ndarray
+    model2belt: np.ndarray
+    belt0: np.ndarray  # the belt frame at t = 0 in R
+    direction: np.ndarray  # the belt's true direction (its tracking error included)
+    belt_grid: np.ndarray
+    belt_s: np.ndarray
+    joint_offsets: np.ndarray
+    errors: ErrorModel
+    camera: CameraModel
+    lighting: Lighting
+
+
+class InspectionTwin:
+    """One part on the twin's belt, scanned, with a cell that can follow and image it.
+
+    Parameters
+    ----------
+    part : a part with a printed mark
+    seed : seeds the placement, the scan, the calibration experiment, the belt's
+        motion, the arm's offsets and every image's noise
+    errors : the error sources (:class:`iiir.twin.motion.ErrorModel`)
+    lighting : the light and the belt around the part (:class:`iiir.twin.camera.Lighting`)
+    camera : the camera's true model (its focal error included)
+    robot : the arm (its nominal model; the real one adds the joint offsets)
+    cell : lay the twin out as this cell description says (default: the twin's own)
+    """
+
+    def __init__(
+        self,
+        part: Part,
+        seed: int = 0,
+        errors: ErrorModel | None = None,
+        lighting: Lighting | None = None,
+        camera: CameraModel | None = None,
+        robot: Robot | None = None,
+        cell: Cell | None = None,
+    ):
+        self.part, self.seed = part, seed
+        self.errors = errors or ErrorModel()
+        self.lighting = lighting or Lighting()
+        self.camera = camera or CameraModel(standoff_mm=part.standoff_mm)
+        self.robot = robot or Robot()
+        self.face = PlateFace.from_part(part)
+        layout = cell or twin_cell()
+        self.scanner = ScannerModel() if cell is None else scanner_for(cell)
+        self.scan = scan_part(part, seed=seed, scanner=self.scanner)
+        rng = np.random.default_rng(seed)
+        cal_twin = CalibrationTwin(scanner2robot=self.scanner.scanner2robot)
+        p, q, _ = cal_twin.simulate(100, seed=seed + 1)
+        self.pairs = (p, q)
+        self.intrinsics = self.camera.calibrated(np.random.default_rng(seed + 3))
+        belt = layout.belt
+        turn = Rotation.from_rotvec(
+            np.radians(self.errors.belt_direction_deg) * belt.normal_in_robot
+        )
+        grid = np.arange(0.0, 400.0, 0.005)
+        belt_s = belt_displacement(
+            grid, belt.speed_mm_s, self.errors, np.random.default_rng(seed + 7)
+        )
+        self.cell = replace(layout, robot=self.robot.name)
+        self._truth = _Truth(
+            scanner2robot=self.scanner.scanner2robot.copy(),
+            model2belt=self.scan.model2belt.copy(),
+            belt0=self.scanner.belt2robot.copy(),
+            direction=turn.apply(belt.direction_in_robot),
+            belt_grid=grid,
+            belt_s=belt_s,
+            joint_offsets=np.radians(self.errors.joint_offset_deg)
+            * rng.normal(size=self.robot.dof),
+            errors=copy.deepcopy(self.errors),
+            camera=copy.deepcopy(self.camera),
+            lighting=copy.deepcopy(self.lighting),
+        )
+        self._image_rng = np.random.default_rng(seed + 11)
+
+    # ----------------------------------------------------------------- what a method gets
+
+    def knowledge(self) -> Knowledge:
+        """What a real cell knows (no truth): see :class:`iiir.inspect.messages.Knowledge`."""
+        oracle = {}
+        if not self.errors.calibration:  # the error budget's what-if: a perfect calibration
+            oracle["scanner2robot"] = self._truth.scanner2robot.copy()
+        if not self.errors.registration:  # ... and a perfect registration
+            oracle["model2scanner"] = self.scan.model2scanner.copy()
+        return Knowledge(
+            part=self.part,
+            scan_points=self.scan.points_in_scanner.copy(),
+            calibration_pairs=(self.pairs[0].copy(), self.pairs[1].copy()),
+            cell=self.cell,
+            intrinsics=self.intrinsics,
+            rate_hz=RATE_HZ,
+            image_interval_s=0.5,
+            seed=self.seed,
+            oracle=oracle,
+        )
+
+    def link(self) -> _Link:
+        self._link = _Link(self)
+        return self._link
+
+    def report(self) -> dict:
+        """The twin's side of a run, for the record (no method reads it): the error sources,
+        the true loop delay, and how far the mark really moved between inspection images."""
+
+        tr = self._truth
+        out = {
+            "errors": dict(tr.errors.__dict__),
+            "lighting": dict(tr.lighting.__dict__),
+            # the controller interpolates between its 60 Hz set points: a step of the command
+            # reaches the arm as a ramp over one tick, centred half a tick after the latency
+            "loop_delay_true_s": {
+                "dead_time": tr.errors.latency_s + 0.5 / RATE_HZ,
+                "lag": tr.errors.servo_tau_s,
+                "total": tr.errors.latency_s + 0.5 / RATE_HZ + tr.errors.servo_tau_s,
+            },
+        }
+        link = getattr(self, "_link", None)
+        if link is not None and len(link._true_mark) >= 2:
+            t, c = zip(*link._true_mark, strict=True)
+            stats = table2(np.array(t), np.array(c), np.full(len(t), np.nan))
+            out["true_relative_movement_mm"] = stats["relative_movement_mm"]
+            out["true_relative_speed_mm_s"] = stats["relative_speed_mm_s"]
+        return out
+
+    # ----------------------------------------------------------------- the physics
+
+    def part2robot(self, t: float) -> np.ndarray:
+        tr = self._truth
+        s = np.interp(t, tr.belt_grid, tr.belt_s)
+        return make_transform(np.eye(3), s * tr.direction) @ tr.belt0 @ tr.model2belt
+
+
+class _Link:
+    """The twin's :class:`iiir.inspect.messages.CellLink` (see the module docstring)."""
+
+    def __init__(self, twin: InspectionTwin):
+        self._twin = twin
+        self.rate_hz = RATE_HZ
+        self._roi: tuple[int, int, int, int] | None = None
+        self._true_mark: list[tuple[float, np.ndarray]] = []
+
+    def start(self, times_s: np.ndarray, joints: np.ndarray, inspection_times_s) -> None:
+        tr = self._twin._truth
+        self._t = np.asarray(times_s, dtype=float)
+        self._q_cmd = np.array(joints, dtype=float)
+        self._inspect = {int(round((t - self._t[0]) * self.rate_hz)) for t in inspection_times_s}
+        n = len(self._t)
+        self._q_act = np.zeros_like(self._q_cmd)
+        self._k = -1
+        dt = 1.0 / self.rate_hz
+        self._a = np.exp(-dt / tr.errors.servo_tau_s) if tr.errors.servo_tau_s > 0 else 0.0
+        self._stamp_rng = np.random.default_rng(self._twin.seed + 13)
+        self._n = n
+        self._true_mark: list[tuple[float, np.ndarray]] = []
+
+    def command(self, index: int, joints: np.ndarray) -> None:
+        if index <= self._k:
+            raise ValueError(f"tick {index} has been executed already (now at {self._k})")
+        self._q_cmd[index : index + len(joints)] = joints
+
+    def set_roi(self, origin_px, size_px) -> None:
+        self._roi = None if size_px is None else (*map(int, origin_px), *map(int, size_px))
+
+    def _delayed(self, t: float) -> np.ndarray:
+        """The command the arm is executing at time t: issued the latency earlier."""
+        tr = self._twin._truth
+        tq = t - tr.errors.latency_s
+        idx = (tq - self._t[0]) * self.rate_hz
+        i = int(np.clip(np.floor(idx), 0, self._n - 1))
+        f = float(np.clip(idx - i, 0.0, 1.0)) if i < self._n - 1 else 0.0
+        return self._q_cmd[i] * (1 - f) + self._q_cmd[min(i + 1, self._n - 1)] * f
+
+    def _joints_at(self, t: float) -> np.ndarray:
+        """The executed joints at time t (linear between ticks)."""
+        idx = (t - self._t[0]) * self.rate_hz
+        i = int(np.clip(np.floor(idx), 0, max(self._k - 1, 0)))
+        f = float(np.clip(idx - i, 0.0, 1.0))
+        return self._q_act[i] * (1 - f) + self._q_act[min(i + 1, self._k)] * f
+
+    def _model2camera(self, t: float) -> np.ndarray:
+        twin = self._twin
+        tr = twin._truth
+        camera2robot = twin.robot.fk(self._joints_at(t) + tr.joint_offsets, "camera")[0]
+        return model2camera(camera2robot, twin.part2robot(t))
+
+    def advance(self) -> Tick | None:
+        if self._k + 1 >= self._n:
+            return None
+        self._k += 1
+        k, twin = self._k, self._twin
+        tr = twin._truth
+        t = self._t[k]
+        if k == 0:
+            self._q_act[0] = self._delayed(t)
+        else:
+            # the servo's exact first-order response to a command held over the tick
+            prev = self._delayed(self._t[k - 1])
+            self._q_act[k] = self._a * self._q_act[k - 1] + (1 - self._a) * prev
+        frames = []
+        j = k - 1  # the frame exposed at the previous tick is read out by now
+        dt = 1.0 / self.rate_hz
+        if j >= 1 and tr.camera.readout_s <= dt:
+            inspection = j in self._inspect
+            if inspection or self._roi is not None:
+                tj = self._t[j]
+                image = render(
+                    tr.camera,
+                    twin.face,
+                    self._model2camera,
+                    tj,
+                    twin._image_rng,
+                    tr.lighting,
+                    roi=None if inspection else self._roi,
+                    supersample=None if inspection else 2,
+                )
+                stamp = tj
+                if inspection:
+                    mc = self._model2camera(tj)
+                    centre = mc[:3, :3] @ twin.face.center_mm + mc[:3, 3]
+                    self._true_mark.append((tj, centre[:2]))
+                if inspection and tr.errors.timing_jitter_s:
+                    stamp = tj + float(self._stamp_rng.normal(0.0, tr.errors.timing_jitter_s))
+                origin = (0, 0) if inspection or self._roi is None else self._roi[:2]
+                frames.append(Frame(stamp, image, origin, inspection))
+        reading = quantise(self._q_act[k], tr.errors.encoder_counts)
+        return Tick(k, float(t), reading, frames)
+
+
+def run_inspection(
+    part: Part,
+    seed: int = 0,
+    method: str = "paper",
+    errors=None,
+    lighting=None,
+    robot: Robot | None = None,
+    camera=None,
+    max_images: int | None = None,
+    progress: bool = False,
+    cell: Cell | None = None,
+) -> InspectionRun:
+    """One complete simulated inline inspection (Sections 2-4): the twin and a method.
+
+    The twin (:class:`iiir.twin.inspection.InspectionTwin`) scans the part on its
+    belt, runs the calibration experiment and lends a cell link; the method
+    (:func:`inspect_part`) sees only its :class:`iiir.inspect.messages.Knowledge`.
+    The same seed gives the same scan, calibration data, belt and noise for
+    both methods, so they compare on the same run. The summary's ``twin``
+    part (the error sources, the true loop delay) is the twin's, for the
+    record; no method read it.
+    """
+    twin = InspectionTwin(part, seed, errors, lighting, camera, robot, cell)
+    run = inspect_part(twin.knowledge(), twin.link(), method, max_images, progress)
+    run.summary["twin"] = twin.report()
+    return run
