@@ -40,7 +40,8 @@ import numpy as np
 
 from iiir.parts import list_parts
 from iiir.registration import model_symmetries, pose_errors, quiet_open3d, register
-from iiir.registration.methods import METHODS, Proposal
+from iiir.registration.methods import METHODS
+from iiir.registration.problem import Proposal
 from iiir.studies import registration as ev
 
 

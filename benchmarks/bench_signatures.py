@@ -18,7 +18,9 @@ import time
 import cv2
 import numpy as np
 
-from iiir import signatures as S
+from iiir.signatures import baselines as sig_base
+from iiir.signatures import blobs as sig_blobs
+from iiir.signatures import model as sig_model
 from iiir.studies import signatures as st
 
 
@@ -41,12 +43,16 @@ def main() -> None:
     data = st.load_mpeg7()
     images = {c: [img for _, img in v] for c, v in data.items()}
     flat = [img for v in images.values() for img in v]
-    model = S.train(images)
+    model = sig_model.train(images)
     names = [c for c, v in images.items() for _ in v]
-    hu = S.MatchShapesRecognizer(names, [S.blob_from_image(i, descriptors=False) for i in flat])
+    hu = sig_base.MatchShapesRecognizer(
+        names, [sig_blobs.blob_from_image(i, descriptors=False) for i in flat]
+    )
     hu.calibrate()
     base = per_recognition(
-        lambda img: hu.recognize(S.blob_from_image(img, descriptors=False)), flat, args.repeats
+        lambda img: hu.recognize(sig_blobs.blob_from_image(img, descriptors=False)),
+        flat,
+        args.repeats,
     )
     paper = per_recognition(lambda img: model.recognize(img, "paper"), flat, args.repeats)
     improved = per_recognition(lambda img: model.recognize(img, "improved"), flat, args.repeats)

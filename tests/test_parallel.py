@@ -108,11 +108,11 @@ def test_calibration_and_normal_trials_on_a_cluster_equal_the_serial_ones(cluste
 
 
 def test_signature_studies_on_a_cluster_equal_the_serial_ones(cluster, monkeypatch):
-    from iiir import signatures as S
+    from iiir.signatures import blobs as sig_blobs
     from iiir.studies import signatures as st
 
     images = st.load_mpeg7(classes=st.FAST_CLASSES[:6])
-    blobs = {c: [S.blob_from_image(img) for _, img in v] for c, v in images.items()}
+    blobs = {c: [sig_blobs.blob_from_image(img) for _, img in v] for c, v in images.items()}
     monkeypatch.setenv("IIIR_SCHEDULER", "serial")
     serial = st.held_out_splits(images, splits=2, unknown=2), st.paper_roc(blobs, (75.0, 95.0))
     monkeypatch.setenv("IIIR_SCHEDULER", cluster.scheduler_address)

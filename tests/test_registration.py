@@ -884,7 +884,7 @@ def test_a_twin_is_a_rival_turned_by_more_than_the_bound_up_to_the_models_symmet
 def test_a_plates_half_turns_are_its_near_twins_and_a_bunnys_turns_are_not(models):
     """The panel's half turns put it on itself within 0.1 % of its size (only the boss
     moves), its quarter turns 6 to 21 %; no turn of the bunny comes within 5 %."""
-    from iiir.registration.methods import TWIN_ANGLES, near_twins
+    from iiir.registration.settle import TWIN_ANGLES, near_twins
 
     panel = near_twins(_model(models, "panel"))
     assert panel.tolist() == [a == 180.0 for _ in range(3) for a in TWIN_ANGLES]
@@ -894,7 +894,7 @@ def test_a_plates_half_turns_are_its_near_twins_and_a_bunnys_turns_are_not(model
 def _bunny_problem(name: str, view=None):
     """What ``register`` hands the methods for one real bunny scan (cleaned at the automatic
     voxel, its statistics; the viewpoint given, else estimated from the scan)."""
-    from iiir.registration.methods import Problem
+    from iiir.registration.problem import Problem
     from iiir.registration.scanstats import scan_spacing
     from iiir.registration.steps import auto_voxel, clean_scan
 
@@ -913,7 +913,7 @@ def test_a_hopeless_turned_twin_stops_after_its_first_fit_and_stays_hopeless():
     half turns stop early, as other poses than the fully refined ones, and both lie far
     beyond the close margin (the rivals that grading weighs), so stopping them changes no
     status."""
-    from iiir.registration.methods import (
+    from iiir.registration.settle import (
         CLOSE_EVIDENCE,
         HOPELESS_TWIN_EVIDENCE,
         _evidence,
@@ -943,7 +943,7 @@ def test_a_hopeless_contender_stops_after_its_first_fit_behind_the_best_so_far()
     """The real bunny's view-search contenders, refined in turn: the first in full; a later
     one that its first fit leaves more than ``HOPELESS_TWIN_EVIDENCE`` behind the best so far
     stops there, and refined to the end it would have stayed beyond the close margin."""
-    from iiir.registration.methods import (
+    from iiir.registration.settle import (
         CLOSE_EVIDENCE,
         HOPELESS_TWIN_EVIDENCE,
         _evidence,

@@ -10,8 +10,13 @@ import cv2
 import numpy as np
 import pytest
 
-from iiir import signatures as S
 from iiir.cli import main
+from iiir.signatures import baselines as sig_base
+from iiir.signatures import blobs as sig_blobs
+from iiir.signatures import improved as sig_improved
+from iiir.signatures import model as sig_model
+from iiir.signatures import paper as sig_paper
+from iiir.signatures import result as sig_result
 
 MPEG7 = Path(__file__).resolve().parents[2] / "shared" / "data" / "shapes" / "mpeg7_ce1_partB"
 needs_mpeg7 = pytest.mark.skipif(not MPEG7.is_dir(), reason="MPEG-7 silhouettes not present")
@@ -49,7 +54,7 @@ def shapes():
 
 def poses(img, n, rng, mirror=False):
     return [
-        S.pose_variant(
+        sig_blobs.pose_variant(
             img, rng.uniform(0, 360), rng.uniform(0.6, 1.4), rng.uniform(-9, 9, 2), mirror
         )
         for _ in range(n)
@@ -60,11 +65,11 @@ def poses(img, n, rng, mirror=False):
 
 
 def test_disc_polar_signature_is_its_radius_and_its_descriptors_a_circles():
-    b = S.blob_from_image(disc(80))
-    r = S.polar_signature(b, normalize=False)
+    b = sig_blobs.blob_from_image(disc(80))
+    r = sig_blobs.polar_signature(b, normalize=False)
     # the outline runs through pixel centres: within one pixel of the drawn radius
     assert np.all(np.abs(r - 80) <= 1.0)
-    np.testing.assert_allclose(S.polar_signature(b), r / np.sqrt(b.area))
+    np.testing.assert_allclose(sig_blobs.polar_signature(b), r / np.sqrt(b.area))
     assert abs(b.descriptors["compactness"] - 1) < 0.02
     assert abs(b.descriptors["roundness"] - 1) < 0.02
     assert b.descriptors["eccentricity"] < 0.05
@@ -75,17 +80,17 @@ def test_disc_polar_signature_is_its_radius_and_its_descriptors_a_circles():
 @pytest.mark.parametrize("angle", [0.0, 30.0, 117.0])
 def test_rectangle_polar_and_offset_signatures(angle):
     w, h = 240, 100
-    b = S.blob_from_image(rectangle(w, h, angle))
+    b = sig_blobs.blob_from_image(rectangle(w, h, angle))
     # the MIA lies along the long side
     along = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
     assert abs(abs(b.mia @ along) - 1) < 1e-3
-    th = 2 * np.pi * np.arange(S.N_RULERS) / S.N_RULERS
+    th = 2 * np.pi * np.arange(sig_blobs.N_RULERS) / sig_blobs.N_RULERS
     with np.errstate(divide="ignore"):
         truth = np.minimum(w / 2 / np.abs(np.cos(th)), h / 2 / np.abs(np.sin(th)))
-    polar = S.polar_signature(b, normalize=False)
+    polar = sig_blobs.polar_signature(b, normalize=False)
     # rounding the corners to pixels moves the outline by up to a pixel (1.5 on a slant)
     assert np.max(np.abs(polar - truth)) <= 1.6
-    lin = S.linear_offset_signature(b, normalize=False)
+    lin = sig_blobs.linear_offset_signature(b, normalize=False)
     assert np.all(np.abs(lin - h) <= 2.0)
     assert abs(b.descriptors["eccentricity"] - np.sqrt(1 - (h / w) ** 2)) < 0.01
     assert abs(b.descriptors["compactness"] - 4 * np.pi * w * h / (2 * (w + h)) ** 2) < 0.01
@@ -95,23 +100,23 @@ def test_bays_counts_deep_notches_only():
     u = polygon(
         [(40, 40), (110, 40), (110, 200), (190, 200), (190, 40), (260, 40), (260, 260), (40, 260)]
     )
-    assert S.blob_from_image(u).descriptors["bays"] == 1
-    assert S.blob_from_image(rectangle(200, 120)).descriptors["bays"] == 0
+    assert sig_blobs.blob_from_image(u).descriptors["bays"] == 1
+    assert sig_blobs.blob_from_image(rectangle(200, 120)).descriptors["bays"] == 0
 
 
 def test_edge_angle_to_mia_and_arc_radius():
-    b = S.blob_from_image(rectangle(240, 100, 30.0))
+    b = sig_blobs.blob_from_image(rectangle(240, 100, 30.0))
     box = cv2.boxPoints(((200, 200), (240, 100), 30.0))  # corners in order round the box
     lengths = [np.linalg.norm(box[(i + 1) % 4] - box[i]) for i in range(4)]
     long_i = int(np.argmax(lengths))
     inset = lambda p, q: (p + 0.2 * (q - p), q + 0.2 * (p - q))  # noqa: E731
     a, c = inset(box[long_i], box[(long_i + 1) % 4])
-    assert S.edge_angle_to_mia(b, a, c) < 0.5
+    assert sig_blobs.edge_angle_to_mia(b, a, c) < 0.5
     a, c = inset(box[(long_i + 1) % 4], box[(long_i + 2) % 4])
-    assert abs(S.edge_angle_to_mia(b, a, c) - 90) < 0.5
-    d = S.blob_from_image(disc(60))
+    assert abs(sig_blobs.edge_angle_to_mia(b, a, c) - 90) < 0.5
+    d = sig_blobs.blob_from_image(disc(60))
     o = d.centroid
-    r = S.arc_radius(d, o + [60, 0], o + [0, 60], o + [-60, 0])
+    r = sig_blobs.arc_radius(d, o + [60, 0], o + [0, 60], o + [-60, 0])
     assert abs(r - 60) < 1.0
 
 
@@ -120,38 +125,42 @@ def test_edge_angle_to_mia_and_arc_radius():
 
 @needs_mpeg7
 def test_polar_signature_does_not_depend_on_position_turn_or_scale():
-    key = S.read_image(MPEG7 / "key-1.png")
-    ref = S.polar_signature(S.blob_from_image(key))
+    key = sig_blobs.read_image(MPEG7 / "key-1.png")
+    ref = sig_blobs.polar_signature(sig_blobs.blob_from_image(key))
     for angle in range(0, 360, 45):
         for scale in (0.7, 1.3):
-            v = S.pose_variant(key, angle, scale, (6, -4))
-            p = S.polar_signature(S.blob_from_image(v))
+            v = sig_blobs.pose_variant(key, angle, scale, (6, -4))
+            p = sig_blobs.polar_signature(sig_blobs.blob_from_image(v))
             # resampling a silhouette moves its outline by about a pixel: rulers of ~100 px
             assert np.median(np.abs(p - ref) / ref) < 0.01
 
 
 @needs_mpeg7
 def test_improved_signature_distance_ignores_start_turn_scale_and_mirror():
-    key = S.read_image(MPEG7 / "key-1.png")
-    other = S.read_image(MPEG7 / "fork-1.png")
-    t = np.stack([S.improved_signature(S.blob_from_image(x)) for x in (key, other)])
+    key = sig_blobs.read_image(MPEG7 / "key-1.png")
+    other = sig_blobs.read_image(MPEG7 / "fork-1.png")
+    t = np.stack(
+        [sig_improved.improved_signature(sig_blobs.blob_from_image(x)) for x in (key, other)]
+    )
     rng = np.random.default_rng(3)
     for mirror in (False, True):
         for v in poses(key, 6, rng, mirror):
-            d = S.signature_distances(S.improved_signature(S.blob_from_image(v))[None], t)[0]
+            d = sig_improved.signature_distances(
+                sig_improved.improved_signature(sig_blobs.blob_from_image(v))[None], t
+            )[0]
             assert d[0] < 0.2 * d[1]
 
 
 def test_correlate_finds_the_shift_and_the_mirror():
     rng = np.random.default_rng(0)
     t = rng.normal(size=(1, 4, 128))
-    spectra = S.template_spectra(t)
+    spectra = sig_improved.template_spectra(t)
     q = np.roll(t[0], 37, axis=-1)
-    d, s, m = S.correlate(q[None], spectra)
+    d, s, m = sig_improved.correlate(q[None], spectra)
     assert d[0, 0] < 1e-5 * np.sum(t**2) and not m[0, 0]  # float32 spectra
     np.testing.assert_allclose(np.roll(q, -int(s[0, 0]), axis=-1), t[0])
     qm = np.roll(t[0][:, ::-1], 5, axis=-1)
-    d, s, m = S.correlate(qm[None], spectra)
+    d, s, m = sig_improved.correlate(qm[None], spectra)
     assert d[0, 0] < 1e-5 * np.sum(t**2) and m[0, 0]
 
 
@@ -161,21 +170,24 @@ def test_correlate_finds_the_shift_and_the_mirror():
 def test_training_table_and_the_paper_rule():
     rng = np.random.default_rng(1)
     train = {k: poses(v, 5, rng) for k, v in shapes().items()}
-    objects = [S.train_object(k, [S.blob_from_image(i) for i in v]) for k, v in train.items()]
+    objects = [
+        sig_paper.train_object(k, [sig_blobs.blob_from_image(i) for i in v])
+        for k, v in train.items()
+    ]
     bar = objects[1]
     assert bar.instances == 5
     np.testing.assert_array_less(bar.polar_min - 1e-12, bar.polar_mean)
     np.testing.assert_array_less(bar.polar_mean, bar.polar_max + 1e-12)
     np.testing.assert_allclose(bar.dispersion, (bar.polar_max - bar.polar_min) / bar.polar_mean)
     # the same disc shown again turned and moved, at one scale: every ruler its radius
-    shown = [S.pose_variant(shapes()["disc"], a, 1.0, (3, -2)) for a in (0, 50, 140, 260)]
-    rows = S.polar_table([S.blob_from_image(i) for i in shown], 10)
+    shown = [sig_blobs.pose_variant(shapes()["disc"], a, 1.0, (3, -2)) for a in (0, 50, 140, 260)]
+    rows = sig_paper.polar_table([sig_blobs.blob_from_image(i) for i in shown], 10)
     assert len(rows) == 10 and all(r[5] == 1 for r in rows)
     assert all(abs(r[3] - 70) <= 1.5 and r[4] <= 3 / 70 for r in rows)
     # new poses of each trained part are recognized at the default 95 %; a star is void
     for name, img in shapes().items():
         for v in poses(img, 3, rng, mirror=False):
-            rec = S.recognize_paper(objects, S.blob_from_image(v), 0.08)
+            rec = sig_paper.recognize_paper(objects, sig_blobs.blob_from_image(v), 0.08)
             assert rec.name == name, (name, rec)
     star = polygon(
         [
@@ -185,24 +197,24 @@ def test_training_table_and_the_paper_rule():
             )
         ]
     )
-    assert S.recognize_paper(objects, S.blob_from_image(star), 0.08).name is None
+    assert sig_paper.recognize_paper(objects, sig_blobs.blob_from_image(star), 0.08).name is None
     # at 0 % verification anything in the class passes; at 100 % every ruler must
-    blob = S.blob_from_image(poses(shapes()["bar"], 1, rng)[0])
-    assert S.recognize_paper(objects, blob, 0.0, 0.0).name == "bar"
+    blob = sig_blobs.blob_from_image(poses(shapes()["bar"], 1, rng)[0])
+    assert sig_paper.recognize_paper(objects, blob, 0.0, 0.0).name == "bar"
     with pytest.raises(ValueError, match="verification"):
-        S.recognize_paper(objects, blob, 0.1, 120)
+        sig_paper.recognize_paper(objects, blob, 0.1, 120)
 
 
 def test_model_recognizes_new_poses_rejects_unknown_and_round_trips(tmp_path):
     rng = np.random.default_rng(2)
     train = {k: poses(v, 6, rng) + poses(v, 2, rng, mirror=True) for k, v in shapes().items()}
-    model = S.train(train)
-    assert model.improved.calibration["leave_one_object_out_void"] >= S.TARGET_VOID
+    model = sig_model.train(train)
+    assert model.improved.calibration["leave_one_object_out_void"] >= sig_result.TARGET_VOID
     for name, img in shapes().items():
         for v in poses(img, 3, rng, mirror=True):
             assert model.recognize(v).name == name
     path = model.save(tmp_path / "m.json")
-    again = S.SignatureModel.load(path)
+    again = sig_model.SignatureModel.load(path)
     v = poses(shapes()["ell"], 1, rng)[0]
     a, b = model.recognize(v), again.recognize(v)
     assert (a.name, a.object_class) == (b.name, b.object_class)
@@ -216,10 +228,10 @@ def test_candidate_screen_keeps_the_nearest_and_another_object():
     names = [f"o{k}" for k in range(40) for _ in range(5)]
     t = rng.normal(size=(200, 4, 128))
     z = np.exp(2j * np.pi * np.arange(128) / 128) * (1 + 0.1 * rng.normal(size=(200, 128)))
-    rec = S.ImprovedRecognizer(names, t, z / np.linalg.norm(z, axis=1, keepdims=True))
+    rec = sig_improved.ImprovedRecognizer(names, t, z / np.linalg.norm(z, axis=1, keepdims=True))
     q = np.roll(t[17], 11, axis=-1) + 0.01 * rng.normal(size=(4, 128))
     idx, shift, mirrored = rec.candidates(q)
-    full = S.correlate(q[None], S.template_spectra(t))[0][0]
+    full = sig_improved.correlate(q[None], sig_improved.template_spectra(t))[0][0]
     assert idx[0] == 17 == int(np.argmin(full))
     assert {names[i] for i in idx} - {names[17]}
     idx, d = rec.distances(q, np.roll(rec.shapes[17], 11))
@@ -230,21 +242,21 @@ def test_candidate_screen_keeps_the_nearest_and_another_object():
 def test_improved_recognizer_on_real_silhouettes_held_out():
     """Train on instances 1-7 of 50 MPEG-7 classes; instances 8-10 are new shapes of known
     classes and the other 10 classes unknown parts."""
-    files = S.read_training_images(MPEG7)
+    files = sig_blobs.read_training_images(MPEG7)
     classes = sorted(files)
     rng = np.random.default_rng(0)
     unknown = set(rng.choice(classes, 10, replace=False))
     number = lambda p: int(p.stem.rsplit("-", 1)[1])  # noqa: E731
     train = {
-        c: [S.read_image(p) for p in files[c] if number(p) <= 7]
+        c: [sig_blobs.read_image(p) for p in files[c] if number(p) <= 7]
         for c in classes
         if c not in unknown
     }
-    model = S.train(train, calibrate_paper=False)
-    known = [(c, S.read_image(p)) for c in train for p in files[c] if number(p) > 7]
+    model = sig_model.train(train, calibrate_paper=False)
+    known = [(c, sig_blobs.read_image(p)) for c in train for p in files[c] if number(p) > 7]
     right = np.mean([model.recognize(img).name == c for c, img in known])
     void = np.mean(
-        [model.recognize(S.read_image(p)).name is None for c in unknown for p in files[c]]
+        [model.recognize(sig_blobs.read_image(p)).name is None for c in unknown for p in files[c]]
     )
     # leave-one-out on this training set estimates both; 150 known and 100 unknown images
     # give a binomial spread of about 3 and 4 points
@@ -252,12 +264,14 @@ def test_improved_recognizer_on_real_silhouettes_held_out():
     assert right >= cal["leave_one_out_top1"] - 0.1, (right, cal)
     assert void >= cal["leave_one_object_out_void"] - 0.15, (void, cal)
     assert right >= 0.8 and void >= 0.75
-    baseline = S.MatchShapesRecognizer(
+    baseline = sig_base.MatchShapesRecognizer(
         [c for c in train for _ in train[c]],
-        [S.blob_from_image(i) for c in train for i in train[c]],
+        [sig_blobs.blob_from_image(i) for c in train for i in train[c]],
     )
     baseline.calibrate()
-    base_right = np.mean([baseline.recognize(S.blob_from_image(img)).name == c for c, img in known])
+    base_right = np.mean(
+        [baseline.recognize(sig_blobs.blob_from_image(img)).name == c for c, img in known]
+    )
     assert right > base_right
 
 
@@ -266,25 +280,25 @@ def test_improved_recognizer_on_real_silhouettes_held_out():
 
 def test_bad_images():
     with pytest.raises(ValueError, match="empty"):
-        S.blob_from_image(np.zeros((40, 40), np.uint8))
+        sig_blobs.blob_from_image(np.zeros((40, 40), np.uint8))
     speck = np.zeros((40, 40), np.uint8)
     speck[5, 5] = 255
     with pytest.raises(ValueError, match="no blob"):
-        S.blob_from_image(speck)
+        sig_blobs.blob_from_image(speck)
     with pytest.raises(ValueError, match="8-bit"):
-        S.blob_from_image(np.zeros((40, 40), np.uint16))
+        sig_blobs.blob_from_image(np.zeros((40, 40), np.uint16))
     # a dark part on a light ground is found the same as a light one on a dark ground
     img = rectangle(200, 80)
-    a, b = S.blob_from_image(img), S.blob_from_image(255 - img)
+    a, b = sig_blobs.blob_from_image(img), sig_blobs.blob_from_image(255 - img)
     assert abs(a.area - b.area) / a.area < 0.03
 
 
 def test_several_blobs_recognize_the_largest_and_say_so():
     img = rectangle(200, 80)
     cv2.circle(img, (40, 40), 15, 255, -1)
-    b = S.blob_from_image(img)
+    b = sig_blobs.blob_from_image(img)
     assert b.blobs == 2 and abs(b.area - 199 * 79) < 300
-    assert "largest" in S.Recognition("x", "x", 1.0, blobs=2).to_dict("a.png")["note"]
+    assert "largest" in sig_result.Recognition("x", "x", 1.0, blobs=2).to_dict("a.png")["note"]
 
 
 # --------------------------------------------------------------------------- the CLI

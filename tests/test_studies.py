@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from iiir.figures import calibration as fig_calibration
+from iiir.figures import normal as fig_normal
 from iiir.inspect.plan import PlanSettings, plan_inspection
 from iiir.inspect.timing import box_window
 from iiir.kinematics.robot import Robot
@@ -74,18 +76,19 @@ def test_window_medians_and_records_come_from_the_rows():
 
 
 def test_window_figures_draw_what_they_are_given():
-    from iiir import figures
+    from iiir.figures import robot as fig_robot
+    from iiir.figures import window as fig_window
 
     rows = np.array(
         [[33.8, 1.0, 11.0, 10.0, 2.0, 42.0, 40.0], [67.6, 0.5, 5.5, 5.0, 1.0, 21.0, 20.0]]
     )
-    fig = figures.box_vs_robot_windows(rows, 1)
+    fig = fig_window.box_vs_robot_windows(rows, 1)
     xy = [c.get_offsets() for c in fig.axes[0].collections]
     np.testing.assert_array_equal(xy[0], [[10.0, 40.0]])
     np.testing.assert_array_equal(xy[1], [[5.0, 20.0]])
     t = np.linspace(0, 1, 5)
     q = np.tile(np.radians([10, 20, 30, 40, 50, 60]), (5, 1))
-    fig = figures.joint_motion(t, q, np.ones((5, 6)), np.full(6, 2.0))
+    fig = fig_robot.joint_motion(t, q, np.ones((5, 6)), np.full(6, 2.0))
     np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), 10.0)
     np.testing.assert_allclose(fig.axes[1].lines[0].get_ydata(), 0.5)
 
@@ -162,11 +165,10 @@ def test_normal_robustness_runs_each_setting():
     for c in curves.values():
         assert len(c["values"]) == len(c["lsa"]) == len(c["model"]) == 1
         assert 0 < c["model"][0] < 2.0 and 0 < c["lsa"][0] < 10.0
-    from iiir import figures
 
-    fig = figures.normal_robustness(curves)
+    fig = fig_normal.normal_robustness(curves)
     assert len(fig.axes) == 2 and len(fig.axes[0].lines) == 3
-    fig = figures.normal_vs_radius([[10.0, 1.0, 0.8], [20.0, 0.6, 0.5]], 0.2, 2)
+    fig = fig_normal.normal_vs_radius([[10.0, 1.0, 0.8], [20.0, 0.6, 0.5]], 0.2, 2)
     np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), [1.0, 0.6])
 
 
@@ -203,7 +205,7 @@ def test_robot_studies_against_what_they_must_give():
 
 
 def test_calibration_tables_and_records():
-    from iiir import figures, paper
+    from iiir import paper
     from iiir.inspect import calibration as cal
     from iiir.twin import calibration as calib_twin
 
@@ -231,7 +233,7 @@ def test_calibration_tables_and_records():
     kinds = [r.kind for r in rec]
     assert kinds[:8] == ["measured", "fitted"] * 3 + ["fitted", "fitted"] and len(rec) == 10
     res = cal.residuals(p, q, fits["lsa"].scanner2robot)
-    figs = figures.residual_histograms(res, paper.TABLE1)
+    figs = fig_calibration.residual_histograms(res, paper.TABLE1)
     assert list(figs) == [
         "01_fig3_error_x",
         "01_fig4_error_y",
@@ -254,9 +256,8 @@ def test_calibration_anisotropy_sets_the_depth_noise():
 def test_plant_run_helpers(tmp_path):
     import sqlite3
 
-    from iiir.line import control as plantctl
-    from iiir.studies import line as line_study
     from iiir.line.statusdb import query
+    from iiir.studies import line as line_study
 
     events = [
         {"station": "insp1", "kind": "station lost", "time": 9.0},  # before the kill

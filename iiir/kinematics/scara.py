@@ -1,4 +1,4 @@
-"""The Yamaha YK250X SCARA of Kwon et al. (seed 001): a pytorch-kinematics chain, closed-form
+"""The Yamaha YK250X SCARA of Kwon et al.: a pytorch-kinematics chain, closed-form
 inverse kinematics, and joint-space moves with speed and acceleration limits.
 
 The chain is ``iiir/kinematics/robots/scara/yamaha_yk250x.urdf`` (its sources are cited there);

@@ -1,4 +1,4 @@
-"""The plant description (``PLANT.yaml``) of the supervised line (seed 001, section 7), and its
+"""The plant description (``PLANT.yaml``) of the supervised line (Borangiu et al., section 7), and its
 secrets.
 
 ``stations``: each with ``name``, ``endpoint`` (``opc.tcp://127.0.0.1:PORT``), ``cell``

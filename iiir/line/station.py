@@ -1,8 +1,8 @@
-"""A station of the supervised line as an OPC UA server (asyncua), seed 001, section 7.
+"""A station of the supervised line as an OPC UA server (asyncua) (Borangiu et al., section 7).
 
 It exposes its variables and signals (``state``, ``busy``, ``fault``, ``part_id``,
 ``cycle_time_s``, ``heartbeat``, ``done_token``, its event log, and the plant file's own) and
-the methods the seed's server commands: ``Abort``, ``Kill(task)``, ``Detach``,
+the methods the paper's server commands: ``Abort``, ``Kill(task)``, ``Detach``,
 ``Execute(program, args)`` and ``Call(program, args)``. ``Execute("process", ...)`` runs its
 twin cell's work on one part (an inspection of the plate, or a pick from the belt), or a
 simulated stand-in of set length.

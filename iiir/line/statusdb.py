@@ -1,4 +1,4 @@
-"""The supervisor's status database: SQLite in WAL mode (seed 001, section 7).
+"""The supervisor's status database: SQLite in WAL mode (Borangiu et al., section 7).
 
 Tables: ``stations`` (name, cell, state, seen), ``variables`` (the last value of each
 station's item and its time), ``events`` (every state change and fault, timestamped; a

@@ -1,7 +1,7 @@
-"""The supervisor of the line: an OPC UA client of every station (seed 001, section 7).
+"""The supervisor of the line: an OPC UA client of every station (Borangiu et al., section 7).
 
 * Supervision: a subscription per station. Periodic mode publishes at the station's
-  ``interval_ms`` (the seed's ``/T`` list and interval); permanent mode monitors every item
+  ``interval_ms`` (the paper's ``/T`` list and interval); permanent mode monitors every item
   for every change (a 20 ms publishing interval, no sampling delay).
 * Keepalive: every ``keepalive_ms`` the station's ``heartbeat`` is read with that timeout;
   two misses in a row (or a closed connection) make the station ``lost``; a heartbeat that

@@ -6,7 +6,7 @@ exposure stamps, teaching readings, the robot's published limits), and answers w
 
 The paper's pipeline:
 
-* the part's centre from the extreme pixels of its rows and columns (the seed's centre
+* the part's centre from the extreme pixels of its rows and columns (the paper's centre
   equations): the mean over rows of (X_s + X_e) / 2 and over columns of (Y_s + Y_e) / 2;
 * image to robot by the 4 x 4 per-block scale factors taught over 16 printed circles
   (:mod:`iiir.pick.planar`, ``grid``);
@@ -59,7 +59,7 @@ def part_mask(img: np.ndarray) -> np.ndarray:
 
 
 def paper_centre(mask: np.ndarray) -> np.ndarray:
-    """The seed's centre of a blob: the mean over its rows of the middle between the row's left-
+    """The paper's centre of a blob: the mean over its rows of the middle between the row's left-
     and rightmost pixels, and over its columns of the middle between top and bottom pixels."""
     m = np.asarray(mask) > 0
     rows = np.flatnonzero(m.any(axis=1))
@@ -84,7 +84,7 @@ def touches_border(mask: np.ndarray) -> bool:
 
 
 def circle_centres(img: np.ndarray, count: int, method: str = "paper") -> np.ndarray:
-    """(count, 2) the dark circles' centres of the teaching image, by the seed's centre or by
+    """(count, 2) the dark circles' centres of the teaching image, by the paper's centre or by
     image moments (sub-pixel)."""
     _, b = cv2.threshold(img, 0, 255, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
     n, labels, stats, cents = cv2.connectedComponentsWithStats(b, 8)

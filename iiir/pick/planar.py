@@ -1,4 +1,4 @@
-"""Planar calibration: image pixels to a working plane (mm), seed 001, section 4 (Kwon et al.).
+"""Planar calibration: image pixels to a working plane (mm) (Kwon et al., section 4).
 
 One API for four maps, each fitted on pixel/plane pairs and then applied to
 new pixels: ``fit_planar(method, pixels, plane_mm)``.

@@ -13,24 +13,25 @@ One file a concern:
 | ``symmetry`` | the model's own symmetries, the canonical pose |
 | ``visibility`` | what the scanner should see of the posed model |
 | ``verify`` | scores, the status rules |
+| ``problem`` | what every method receives and proposes |
+| ``settle`` | the contenders refined, the turned twins, the finish |
+| ``grade`` | support, belt rest, slides, the status |
 | ``methods`` | the method registry and :func:`register` |
+| ``scan`` | a scan as a method receives it (points), read and written |
 | ``result`` | :class:`RegistrationResult` (save and load) |
 
 Open3D types stay inside this package; results are numpy.
 """
 
-from iiir.registration.methods import (
-    METHODS,
-    default_method,
-    principal_turns,
-    register,
-    rests_on_belt,
-)
+from iiir.registration.grade import rests_on_belt
+from iiir.registration.methods import METHODS, default_method, register
 from iiir.registration.model import CLOUD_EXTENSIONS, Model, load_model
 from iiir.registration.native import quiet_open3d
 from iiir.registration.pose import carry_normal, carry_target, pose_errors
 from iiir.registration.result import STATUSES, RegistrationResult
+from iiir.registration.scan import Scan, read_scan, write_scan
 from iiir.registration.scanstats import ScanStats, estimate_viewpoint, scan_stats
+from iiir.registration.settle import principal_turns
 from iiir.registration.steps import (
     clean_scan,
     fgr,
@@ -50,6 +51,7 @@ __all__ = [
     "Candidate",
     "Model",
     "RegistrationResult",
+    "Scan",
     "ScanStats",
     "Symmetries",
     "canonical",
@@ -74,6 +76,8 @@ __all__ = [
     "refine_surface",
     "register",
     "rests_on_belt",
+    "read_scan",
     "scan_stats",
     "to_cloud",
+    "write_scan",
 ]

@@ -210,7 +210,7 @@ def pick_records(means, means20, best, runs) -> list[dict]:
     from iiir.studies.summary import summary_row
 
     p30, i30 = runs[("paper", 30.0)][1], runs[("improved", 30.0)][1]
-    twin_note = "twin's geometry and latencies chosen for the seed's cell"
+    twin_note = "twin's geometry and latencies chosen for the paper's cell"
     return [
         summary_row(
             "dot grid, held-out mean error (25.4 mm spacing)",

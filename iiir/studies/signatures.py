@@ -15,9 +15,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from iiir import signatures as S
 from iiir.datasets import MPEG7_DIR
 from iiir.parallel import map_tasks
+from iiir.signatures import baselines as sig_base
+from iiir.signatures import blobs as sig_blobs
+from iiir.signatures import improved as sig_improved
+from iiir.signatures import model as sig_model
+from iiir.signatures import paper as sig_paper
 
 METHODS = ("paper", "improved", "correlation only", "matchShapes")
 
@@ -45,31 +49,33 @@ FAST_CLASSES = (
 
 def load_mpeg7(folder: Path = MPEG7_DIR, classes=None):
     """{class: [(instance number, image)]} of the silhouettes: all classes or those named."""
-    files = S.read_training_images(folder)
+    files = sig_blobs.read_training_images(folder)
     names = sorted(files) if classes is None else [c for c in classes if c in files]
     number = lambda p: int(p.stem.rsplit("-", 1)[1]) if "-" in p.stem else 0  # noqa: E731
-    return {c: sorted((number(p), S.read_image(p)) for p in files[c]) for c in names}
+    return {c: sorted((number(p), sig_blobs.read_image(p)) for p in files[c]) for c in names}
 
 
-def _blobs(images) -> dict[str, list[S.Blob]]:
-    return {c: [S.blob_from_image(img) for _, img in v] for c, v in images.items()}
+def _blobs(images) -> dict[str, list[sig_blobs.Blob]]:
+    return {c: [sig_blobs.blob_from_image(img) for _, img in v] for c, v in images.items()}
 
 
 # --------------------------------------------------------------------------- Table 1
 
 
 def table1(images, name: str, poses: int = 8, seed: int = 0):
-    """The seed's Table 1 for one object: its first instance shown ``poses`` times turned and
+    """the paper's Table 1 for one object: its first instance shown ``poses`` times turned and
     moved (the paper's training: one "perfect" part, several positions), 10 polar rulers from
     the MIA, in px; and beside it each ruler's dispersion over the class's instances."""
     rng = np.random.default_rng(seed)
     first = images[name][0][1]
     shown = [
-        S.blob_from_image(S.pose_variant(first, rng.uniform(0, 360), 1.0, rng.uniform(-20, 20, 2)))
+        sig_blobs.blob_from_image(
+            sig_blobs.pose_variant(first, rng.uniform(0, 360), 1.0, rng.uniform(-20, 20, 2))
+        )
         for _ in range(poses)
     ]
-    rows = S.polar_table(shown, 10)
-    cls = S.polar_table([S.blob_from_image(img) for _, img in images[name]], 10)
+    rows = sig_paper.polar_table(shown, 10)
+    cls = sig_paper.polar_table([sig_blobs.blob_from_image(img) for _, img in images[name]], 10)
     header = [
         "parameter P_i",
         "min (px)",
@@ -89,15 +95,19 @@ def paper_roc(blobs, verifications=(50.0, 75.0, 95.0, 100.0)):
     """Per percentage of verification, the paper method's leave-one-out curve over the
     tolerance: rows (tolerance, known recognized, unknown void); and the calibrated
     tolerance at each. One Dask task per percentage (:func:`iiir.parallel.map_tasks`)."""
-    objects = [S.train_object(c, b) for c, b in blobs.items()]
-    cases = S.paper_cases(objects, blobs)  # the same leave-one-out cases at every verification
+    objects = [sig_paper.train_object(c, b) for c, b in blobs.items()]
+    cases = sig_paper.paper_cases(
+        objects, blobs
+    )  # the same leave-one-out cases at every verification
     tasks = [(objects, blobs, float(v), cases) for v in verifications]
     out = map_tasks(_paper_calibration, tasks, desc="paper ROC")
     return dict(zip(verifications, out, strict=True))
 
 
 def _paper_calibration(objects, blobs, verification: float, cases) -> dict:
-    tol, cal = S.calibrate_paper_tolerance(objects, blobs, verification=verification, cases=cases)
+    tol, cal = sig_paper.calibrate_paper_tolerance(
+        objects, blobs, verification=verification, cases=cases
+    )
     return {"tolerance": tol, **cal}
 
 
@@ -106,16 +116,16 @@ def loo_rates(blobs, paper_at_95=None) -> dict[str, dict[str, float]]:
     method on the same shapes, each calibrated the same way for ``TARGET_VOID``."""
     names = [c for c, b in blobs.items() for _ in b]
     flat = [x for b in blobs.values() for x in b]
-    sigs = np.stack([S.improved_signature(b) for b in flat])
-    improved = S.ImprovedRecognizer.from_blobs(names, flat)
+    sigs = np.stack([sig_improved.improved_signature(b) for b in flat])
+    improved = sig_improved.ImprovedRecognizer.from_blobs(names, flat)
     improved.calibrate()
-    corr = S.loo_from_matrix(S.signature_distances(sigs, sigs), names)
-    corr_cal = S.calibrate_reject(corr)[2]
-    hu = S.MatchShapesRecognizer(names, flat)
+    corr = sig_improved.loo_from_matrix(sig_improved.signature_distances(sigs, sigs), names)
+    corr_cal = sig_improved.calibrate_reject(corr)[2]
+    hu = sig_base.MatchShapesRecognizer(names, flat)
     hu.calibrate()
     if paper_at_95 is None:
-        objects = [S.train_object(c, b) for c, b in blobs.items()]
-        paper_at_95 = S.calibrate_paper_tolerance(objects, blobs)[1]
+        objects = [sig_paper.train_object(c, b) for c, b in blobs.items()]
+        paper_at_95 = sig_paper.calibrate_paper_tolerance(objects, blobs)[1]
     return {
         "paper": {
             "leave_one_out_top1": paper_at_95["leave_one_out_top1"],
@@ -145,10 +155,10 @@ def _held_out_split(images, split: int, unknown: int, last_train: int):
     }
     known = [(c, img) for c in train for n, img in images[c] if n > last_train]
     strangers = [img for c in left_out for _, img in images[c]]
-    model = S.train(train)
-    hu = S.MatchShapesRecognizer(
+    model = sig_model.train(train)
+    hu = sig_base.MatchShapesRecognizer(
         [c for c in train for _ in train[c]],
-        [S.blob_from_image(i) for c in train for i in train[c]],
+        [sig_blobs.blob_from_image(i) for c in train for i in train[c]],
     )
     hu.calibrate()
     return _rates(model, hu, known, strangers)
@@ -159,7 +169,7 @@ def _rates(model, hu, known, strangers) -> dict[str, tuple[float, float]]:
     answers = {
         "paper": lambda img: model.recognize(img, "paper").name,
         "improved": lambda img: model.recognize(img, "improved").name,
-        "matchShapes": lambda img: hu.recognize(S.blob_from_image(img)).name,
+        "matchShapes": lambda img: hu.recognize(sig_blobs.blob_from_image(img)).name,
     }
     return {
         m: (
@@ -182,14 +192,14 @@ def pose_twin(images, known: int = 50, train_poses: int = 5, test_poses: int = 4
     def show(c, n):
         first = images[c][0][1]
         return [
-            S.pose_variant(
+            sig_blobs.pose_variant(
                 first, rng.uniform(0, 360), rng.uniform(0.98, 1.02), rng.uniform(-20, 20, 2)
             )
             for _ in range(n)
         ]
 
     train = {c: show(c, train_poses) for c in sorted(known_c)}
-    model = S.train(train)
+    model = sig_model.train(train)
     tests = [(c, img) for c in sorted(known_c) for img in show(c, test_poses)]
     strangers = [img for c in classes if c not in known_c for img in show(c, test_poses)]
     out = {}
@@ -202,7 +212,9 @@ def pose_twin(images, known: int = 50, train_poses: int = 5, test_poses: int = 4
     return out
 
 
-def recognition_times(model: S.SignatureModel, images, hu: S.MatchShapesRecognizer, n: int):
+def recognition_times(
+    model: sig_model.SignatureModel, images, hu: sig_base.MatchShapesRecognizer, n: int
+):
     """Median time (ms) per recognition of an in-memory image, one thread, for each method:
     the blob, its signature and the decision."""
     cv2.setNumThreads(1)
@@ -213,7 +225,7 @@ def recognition_times(model: S.SignatureModel, images, hu: S.MatchShapesRecogniz
         for img in flat:
             t = time.perf_counter()
             if method == "matchShapes":
-                hu.recognize(S.blob_from_image(img, descriptors=False))
+                hu.recognize(sig_blobs.blob_from_image(img, descriptors=False))
             else:
                 model.recognize(img, method)
             times.append(time.perf_counter() - t)
@@ -262,9 +274,9 @@ def methods_table(loo: dict, held: dict) -> list[list]:
     ]
 
 
-def matchshapes_baseline(blobs) -> S.MatchShapesRecognizer:
+def matchshapes_baseline(blobs) -> sig_base.MatchShapesRecognizer:
     """OpenCV's matchShapes over every blob, calibrated like the others."""
-    hu = S.MatchShapesRecognizer(
+    hu = sig_base.MatchShapesRecognizer(
         [c for c, b in blobs.items() for _ in b], [x for b in blobs.values() for x in b]
     )
     hu.calibrate()

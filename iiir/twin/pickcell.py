@@ -34,7 +34,7 @@ from iiir.pick.messages import PickCell, PickCommand, Teaching, TeachItem, TopFr
 BELT_Z, BELT_Y = -130.0, 190.0  # mm: the belt's surface height and centre line in R
 X_CAMERAS = -40.0  # mm: both cameras look at this point of the belt
 TOP_HEIGHT_MM, TOP_LENS_MM = 900.0, 14.4  # the top camera over the belt, and its lens
-CUP_RADIUS_MM = 10.97  # the seed's suction adaptor
+CUP_RADIUS_MM = 10.97  # Kwon et al.'s suction adaptor
 IMAGE_SIZE = (640, 480)
 FRAME_PERIOD_S = 0.1  # the top camera's fixed frame rate (10 Hz)
 PART_HEIGHTS_MM = (8.0, 15.0, 25.0, 35.0, 45.0, 55.0)
@@ -54,7 +54,7 @@ class PickErrors:
     misalignment_deg: float = 1.5  # the image axes turned against the robot's, about z
     tilt_deg: float = 0.8  # the image plane tilted against the belt
     processing_s: float = 0.045  # detection, A/D, processing in the camera
-    network_s: float = 0.008  # the mean transfer time to the PC (the seed saw no network delay)
+    network_s: float = 0.008  # the mean transfer time to the PC (the paper saw no network delay)
     jitter_s: float = 0.004  # its spread (std)
     teach_mm: float = 0.4  # centring the cup over a printed circle by eye (std per axis)
     belt_fluctuation: float = 0.01  # the belt's slow relative speed change (std)

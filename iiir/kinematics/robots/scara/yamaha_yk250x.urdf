@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!-- Yamaha YK250X SCARA kinematics for iiir (no meshes, no dynamics): the robot of Kwon et al.
-     (seed 001, section 3). Dimensions and joint ranges as Yamaha publishes them for the YK250X
+     (Kwon et al., section 3). Dimensions and joint ranges as Yamaha publishes them for the YK250X
      (YK-X series catalogue): X-axis (inner) arm 100 mm, Y-axis (outer) arm 150 mm, Z stroke
      150 mm, R +/-360 deg; X-axis +/-110 deg, Y-axis +/-144 deg. Metres and radians.
      Joint speeds: see yamaha_yk250x.yaml. tool0 is the quill's end, Z up; the suction cup

@@ -1,0 +1,456 @@
+"""The IIIR chain's commands: calibrate, cell, parts, scan, robots, ik, plan, inspect."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from iiir import paper
+from iiir.cli.common import (
+    DEFAULT_ROBOT,
+    EXIT_NOT_OK,
+    EXIT_OK,
+    InputError,
+    emit,
+    load_cell,
+    parse_vector,
+)
+from iiir.io import dumps_json, write_json
+from iiir.twin.cell import scanner_for, twin_cell
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from iiir.inspect.calibration import calibrate, parse_noise, read_pairs
+
+    noise = parse_noise(args.noise) if args.noise else None
+    if noise is not None and args.method != "weighted":
+        raise InputError("--noise applies to --method weighted only")
+    p, q = read_pairs(args.pairs)
+    cal = calibrate(p, q, args.method, noise_mm=noise, n_boot=args.bootstrap, seed=args.seed)
+    emit(cal.to_dict(), args.out)
+    return EXIT_OK
+
+
+def _cmd_simulate_calibration(args: argparse.Namespace) -> int:
+    from iiir.inspect.calibration import parse_noise, write_pairs
+    from iiir.twin.calibration import CalibrationTwin
+
+    if args.n < 1:
+        raise InputError(f"--n must be positive, got {args.n}")
+    twin = CalibrationTwin(noise_mm=parse_noise(args.noise)) if args.noise else CalibrationTwin()
+    p, q, _ = twin.simulate(args.n, seed=args.seed, layout=args.layout)
+    write_pairs(args.out, p, q)
+    truth = {"scanner2robot": twin.scanner2robot, "noise_mm": twin.noise_mm, "n": args.n}
+    if args.truth:
+        write_json(args.truth, truth)
+    sys.stdout.write(dumps_json({"pairs": args.out, **truth}))
+    return EXIT_OK
+
+
+def _cmd_parts(args: argparse.Namespace) -> int:
+    from iiir.parts import list_parts, load_part
+
+    parts = [load_part(name) for name in list_parts()]
+    if args.json:
+        rows = [
+            {
+                "name": p.name,
+                "description": p.description,
+                "mesh": str(p.mesh_path),
+                "target_mm": p.target_in_model,
+                "normal": p.normal_in_model,
+                "standoff_mm": p.standoff_mm,
+                "rest": p.rest,
+                "yaw_deg": list(p.yaw_range_deg),
+            }
+            for p in parts
+        ]
+        sys.stdout.write(dumps_json(rows))
+    else:
+        width = max(len(p.name) for p in parts)
+        for p in parts:
+            sys.stdout.write(f"{p.name:{width}s}  {p.description}\n")
+    return EXIT_OK
+
+
+def _cmd_scan(args: argparse.Namespace) -> int:
+    from iiir.parts import load_part
+    from iiir.registration.scan import SCAN_EXTENSIONS
+    from iiir.twin.scanner import scan_part
+
+    if not args.out.lower().endswith(SCAN_EXTENSIONS):
+        raise InputError(f"--out must end in one of {', '.join(SCAN_EXTENSIONS)}, got {args.out}")
+    part = load_part(args.part)
+    placement = {}
+    for key, value in (("x_mm", args.x), ("y_mm", args.y), ("yaw_deg", args.yaw)):
+        if value is not None:
+            if not np.isfinite(value):
+                raise InputError(f"--{key.split('_')[0]} must be finite")
+            placement[key] = value
+    cell = load_cell(args.cell)
+    if args.scanner == "depth":
+        from iiir.twin.depthcam import depth_scan_part
+
+        if cell is not None or args.x is not None or args.y is not None:
+            raise InputError(
+                "--scanner depth takes a part on a table from a random view: no --cell, --x, --y"
+            )
+        scan = depth_scan_part(part, seed=args.seed, yaw_deg=args.yaw)
+    else:
+        scanner = scanner_for(cell) if cell is not None else None
+        scan = scan_part(part, seed=args.seed, placement=placement, scanner=scanner)
+    path, truth = scan.save(args.out)
+    emit(
+        {
+            "scan": str(path),
+            "truth": str(truth),
+            "points": len(scan),
+            "part": part.name,
+            "scanner": args.scanner,
+            "placement": scan.placement,
+            "model2scanner": scan.model2scanner,
+        },
+        None,
+    )
+    return EXIT_OK
+
+
+def _cmd_cell(args: argparse.Namespace) -> int:
+    from iiir.inspect.cell import Cell
+
+    if bool(args.twin) == bool(args.cell):
+        raise InputError("give exactly one of --twin or CELL.json")
+    cell = twin_cell() if args.twin else Cell.load(args.cell)
+    emit(cell.to_dict(), args.out)
+    return EXIT_OK
+
+
+def _cmd_robots(args: argparse.Namespace) -> int:
+    from iiir.kinematics.robot import Robot, list_robots
+
+    rows = []
+    for name in list_robots():
+        r = Robot(name)
+        rows.append(
+            {
+                "name": name,
+                "joints": r.joint_names,
+                "lower_rad": r.lower,
+                "upper_rad": r.upper,
+                "max_velocity_rad_s": r.velocity_limits,
+            }
+        )
+    if args.json:
+        sys.stdout.write(dumps_json(rows))
+    else:
+        for row in rows:
+            sys.stdout.write(f"{row['name']}  ({len(row['joints'])} joints)\n")
+    return EXIT_OK
+
+
+def _cmd_ik(args: argparse.Namespace) -> int:
+    from iiir.io import read_json
+    from iiir.kinematics.robot import Robot
+
+    robot = Robot(args.robot)
+    data = read_json(args.poses, "poses file")
+    if not isinstance(data, dict) or "poses" not in data:
+        raise InputError(f"poses file {args.poses} needs a 'poses' list of 4x4 transforms")
+    frame = data.get("frame", "flange")
+    if frame not in ("flange", "camera"):
+        raise InputError(f"'frame' must be 'flange' or 'camera', got {frame!r}")
+    try:
+        poses = np.asarray(data["poses"], dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("'poses' must be a list of 4x4 numeric matrices") from None
+    result = robot.ik_trajectory(poses, frame)
+    out = {"robot": robot.name, "frame": frame, **result.to_dict()}
+    emit(out, args.out)
+    return EXIT_OK if bool(np.all(result.success)) else EXIT_NOT_OK
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from iiir.inspect.calibration import Calibration
+    from iiir.inspect.cell import Cell
+    from iiir.inspect.plan import PLAN_DT_S, PlanSettings, plan_inspection
+    from iiir.kinematics.robot import Robot
+    from iiir.parts import load_part
+    from iiir.registration.scan import read_scan
+
+    if bool(args.part) == bool(args.model):
+        raise InputError("give exactly one of --part NAME or --model MESH")
+    if bool(args.cell) == bool(args.calibration):
+        raise InputError("give exactly one of --cell CELL.json or --calibration CAL.json")
+    if args.model:
+        from pathlib import Path
+
+        path = Path(args.model)
+        spec = path if path.suffix == ".json" or path.is_dir() else path.with_name("part.json")
+        if not spec.exists():
+            raise InputError(
+                f"--model {args.model}: no part.json beside it; a plan needs the part's target"
+            )
+        part = load_part(spec)
+    else:
+        part = load_part(args.part)
+    if args.cell:
+        cell = Cell.load(args.cell)
+    else:
+        # no cell: the calibration alone; the belt's motion from the options (no belt plane,
+        # so the registration is the general one)
+        cell = Cell(Calibration.load(args.calibration).scanner2robot)
+    speed = direction = None
+    if cell.belt is None or args.speed is not None:
+        speed = paper.BELT_SPEED_MM_S if args.speed is None else args.speed
+        if not (np.isfinite(speed) and speed > 0):
+            raise InputError(f"--speed must be a positive number of mm/s, got {speed}")
+    if cell.belt is None or args.direction is not None:
+        direction = parse_vector(args.direction, "--direction") if args.direction else (1, 0, 0)
+        if np.linalg.norm(direction) == 0:
+            raise InputError("--direction must not be zero")
+    x_range = None
+    if args.x_range:
+        x_range = tuple(parse_vector(args.x_range, "--x-range", 2))
+        if not x_range[0] < x_range[1]:
+            raise InputError(f"--x-range must be XMIN,XMAX with XMIN < XMAX, got {args.x_range}")
+    dt = PLAN_DT_S if args.dt is None else args.dt
+    if not (np.isfinite(dt) and dt > 0):
+        raise InputError(f"--dt must be a positive number of seconds, got {dt}")
+    robot = Robot(args.robot or cell.robot or DEFAULT_ROBOT)
+    scan = read_scan(args.scan)
+    if args.method == "prior" and cell.belt is None:
+        raise InputError("--method prior needs the belt: give --cell with a belt")
+    settings = PlanSettings(
+        normal=args.normal,
+        registration_method=args.method,
+        x_range_mm=x_range,
+        dt_s=dt,
+        seed=args.seed,
+        speed_mm_s=speed,
+        direction=None if direction is None else np.asarray(direction, float),
+    )
+    plan = plan_inspection(part, scan.points_in_scanner, cell, robot, settings)
+    emit(plan.to_dict(), args.out, warn=True)
+    return EXIT_OK if plan.ok else EXIT_NOT_OK
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from iiir.io import write_json
+    from iiir.parts import load_part
+    from iiir.twin.camera import Lighting
+    from iiir.twin.inspection import run_inspection
+
+    part = load_part(args.part)
+    if not part.mark:
+        raise InputError(f"part {part.name} has no printed mark to inspect")
+    if args.images is not None and args.images < 2:
+        raise InputError("--images must be at least 2")
+    lighting = Lighting.disturbed() if args.lighting == "disturbed" else Lighting()
+    run = run_inspection(
+        part,
+        seed=args.seed,
+        method=args.method,
+        lighting=lighting,
+        max_images=args.images,
+        progress=not args.quiet,
+        cell=load_cell(args.cell),
+    )
+    if not run.ok:
+        if args.out:
+            from pathlib import Path
+
+            write_json(Path(args.out) / "summary.json", run.summary)
+        emit(run.summary, None)
+        return EXIT_NOT_OK
+    files = run.save(args.out) if args.out else {}
+    emit({**run.summary, **({"files": files} if files else {})}, None)
+    return EXIT_OK
+
+
+def add_commands(sub) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="fit scanner2robot from calibration pairs (Section 2, Eqs. (1)-(5))",
+        description="Fit the scanner-to-robot transform from a CSV of calibration pairs with "
+        "header robot_x,robot_y,robot_z,scanner_x,scanner_y,scanner_z (mm) and print it as "
+        "JSON with Table 1's residual statistics, a bootstrap covariance and a cross-validation.",
+    )
+    p.add_argument("pairs", metavar="PAIRS.csv", help="calibration pairs (mm)")
+    p.add_argument(
+        "--method",
+        choices=("lsa", "rigid", "weighted"),
+        default="lsa",
+        help="lsa: the paper's affine least squares (default); rigid: Kabsch; "
+        "weighted: rigid, weighted by the scanner's per-axis noise",
+    )
+    p.add_argument(
+        "--noise",
+        metavar="SX,SY,SZ",
+        help="scanner noise std per scanner axis (mm) for --method weighted; "
+        "estimated from the data when not given",
+    )
+    p.add_argument("--bootstrap", type=int, default=200, help="bootstrap resamples (0: none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap and folds")
+    p.add_argument("--out", metavar="FILE.json", help="also write the JSON here")
+    p.set_defaults(func=_cmd_calibrate)
+    p = sub.add_parser(
+        "simulate-calibration",
+        help="simulate the paper's calibration experiment and write PAIRS.csv",
+        description="Simulate N calibration pairs with the twin's scanner noise (Table 1).",
+    )
+    p.add_argument("--n", type=int, default=100, help="number of positions (default 100)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--layout", choices=("auto", "grid", "random"), default="auto")
+    p.add_argument("--noise", metavar="SX,SY,SZ", help="scanner noise per axis (mm)")
+    p.add_argument("--out", metavar="PAIRS.csv", required=True)
+    p.add_argument("--truth", metavar="FILE.json", help="write the true transform here")
+    p.set_defaults(func=_cmd_simulate_calibration)
+    p = sub.add_parser("parts", help="list the part library", description="List the parts.")
+    p.add_argument("--json", action="store_true", help="print the parts' specs as JSON")
+    p.set_defaults(func=_cmd_parts)
+    p = sub.add_parser(
+        "scan",
+        help="scan a part of the library with the scanner twin",
+        description="Place a part on the belt under the scanner twin (at random, or as given) "
+        "and write its scan (PLY, PCD or XYZ; scanner frame, mm) and, beside it, "
+        "<stem>.truth.json with the true model2scanner.",
+    )
+    p.add_argument("part", metavar="PART", help="a part name (see `iiir parts`)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the placement and the noise")
+    p.add_argument("--x", type=float, help="x of the centre of mass on the belt (mm)")
+    p.add_argument("--y", type=float, help="y of the centre of mass on the belt (mm)")
+    p.add_argument("--yaw", type=float, help="turn about the vertical (deg)")
+    p.add_argument(
+        "--scanner",
+        choices=("stereo", "depth"),
+        default="stereo",
+        help="stereo: the twin's scanner above the belt (default); depth: a depth camera of "
+        "the RealSense class viewing the part on a table from a random side, in its own "
+        "camera frame (OpenCV axes)",
+    )
+    p.add_argument(
+        "--cell",
+        metavar="CELL.json",
+        help="mount the stereo scanner twin as this cell describes (its scanner2robot and belt)",
+    )
+    p.add_argument("--out", required=True, metavar="SCAN.ply")
+    p.set_defaults(func=_cmd_scan)
+    p = sub.add_parser(
+        "cell",
+        help="write or check a cell description (cell.json)",
+        description="Print the cell description as JSON: with --twin, the twin's own "
+        "(scanner2robot from the bundled calibration run, the belt, the scanner's noise and "
+        "cameras, the robot); with CELL.json, that file validated.",
+    )
+    p.add_argument("cell", nargs="?", metavar="CELL.json", help="a cell description to check")
+    p.add_argument("--twin", action="store_true", help="the twin's own cell description")
+    p.add_argument("--out", metavar="CELL.json", help="also write the JSON here")
+    p.set_defaults(func=_cmd_cell)
+    p = sub.add_parser("robots", help="list the robots", description="List the 6R robots.")
+    p.add_argument("--json", action="store_true", help="print joints and limits as JSON")
+    p.set_defaults(func=_cmd_robots)
+    p = sub.add_parser(
+        "ik",
+        help="inverse kinematics of a pose trajectory",
+        description='Solve IK for POSES.json, {"frame": "flange" | "camera", "poses": [4x4, ...]} '
+        "(robot frame, mm; flange = the arm's ROS-Industrial tool0), as one trajectory "
+        "(warm-started, one configuration branch). Prints JSON with joints (rad), success, "
+        "position_error_mm and orientation_error_rad per pose. Exit status 0: all poses solved; "
+        "1: some could not be; 2: bad input.",
+    )
+    p.add_argument("poses", metavar="POSES.json")
+    p.add_argument("--robot", default="abb_irb2400", help="robot name (see `iiir robots`)")
+    p.add_argument("--out", metavar="FILE.json", help="also write the JSON here")
+    p.set_defaults(func=_cmd_ik)
+    p = sub.add_parser(
+        "plan",
+        help="plan the inspection of a scanned part (Section 3: Eqs. (6)-(11))",
+        description="Register the part in the scan, find its target and normal, place the "
+        "camera at P'_c = P'_t + d n'_t (Eq. (8)) in the robot frame through the calibration, and "
+        "compute the paper's time window (Eqs. (9)-(11)) for the box --x-range and, beside it, the "
+        "window the robot allows. Prints JSON with status, target_in_robot, normal_in_robot, "
+        "camera_in_robot, t1, t2, speed_mm_s, direction, poses and robot_window. Exit status 0: "
+        "ok; 1: no inspection possible (status says why); 2: bad input.",
+    )
+    p.add_argument("--part", metavar="NAME", help="a part of the library")
+    p.add_argument("--model", metavar="MESH", help="a part's mesh with its part.json beside it")
+    p.add_argument("--scan", required=True, metavar="SCAN", help="the scan (PLY, PCD, XYZ; S, mm)")
+    p.add_argument(
+        "--cell",
+        metavar="CELL.json",
+        help="the cell description: scanner2robot, the belt (plane, direction, speed), scanner, "
+        "robot",
+    )
+    p.add_argument(
+        "--calibration",
+        metavar="CAL.json",
+        help="instead of a cell: scanner2robot alone (no belt plane: general registration; "
+        "the belt's motion from --speed and --direction)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        metavar="MM_S",
+        help="belt speed (default: the cell's; without a cell the paper's 33.8)",
+    )
+    p.add_argument(
+        "--direction",
+        metavar="X,Y,Z",
+        help="belt direction in R (default: the cell's; without a cell the paper's +X)",
+    )
+    p.add_argument(
+        "--x-range",
+        metavar="XMIN,XMAX",
+        help="working range of the camera's X in R (mm), the paper's P_x,min, P_x,max "
+        "(default: the cell's; without one, the robot's own window only)",
+    )
+    p.add_argument("--dt", type=float, metavar="S", help="step between poses (s, default 0.1)")
+    p.add_argument(
+        "--normal",
+        choices=("lsa", "weighted", "model"),
+        default="lsa",
+        help="the normal: the paper's LSA plane fit (default), noise-weighted, or "
+        "the model's carried by the registration",
+    )
+    p.add_argument(
+        "--method",
+        choices=("general", "prior", "fast", "paper"),
+        help="the registration method (default: prior with the cell's belt, else general)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seeds the registration")
+    p.add_argument(
+        "--robot",
+        help=f"robot name (see `iiir robots`; default: the cell's, else {DEFAULT_ROBOT})",
+    )
+    p.add_argument("--out", metavar="FILE.json", help="also write the JSON here")
+    p.set_defaults(func=_cmd_plan)
+    p = sub.add_parser(
+        "inspect",
+        help="run one complete simulated inline inspection (Sections 2-4, Table 2)",
+        description="Scan, calibrate, register, plan, solve IK, execute (with the twin's error "
+        "sources), image the mark every 0.5 s from the camera's actual pose and measure it; the "
+        "method sees only what a real cell knows. Print Table 2's statistics as JSON and, with "
+        "--out, write the images, images.csv and summary.json. Exit status 0: inspected; 1: no "
+        "inspection possible (the JSON's status says why); 2: bad input.",
+    )
+    p.add_argument("--part", default="plate", help="a part with a printed mark (default plate)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--method", choices=("paper", "improved"), default="paper")
+    p.add_argument("--images", type=int, help="stop after this many images")
+    p.add_argument(
+        "--lighting",
+        choices=("clean", "disturbed"),
+        default="clean",
+        help="clean: uniform light and belt (default); disturbed: an illumination gradient, "
+        "vignetting, a seam and a stain on the belt, a highlight on the plate, gain drift",
+    )
+    p.add_argument(
+        "--cell",
+        metavar="CELL.json",
+        help="simulate this cell: the twin's scanner mounted at its scanner2robot, its belt",
+    )
+    p.add_argument("--out", metavar="DIR", help="write images, images.csv and summary.json here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_inspect)
