@@ -34,7 +34,7 @@ import numpy as np
 CHILD = """
 import json, sys, time
 from iiir.studies import registration as ev
-from iiir.parts import list_parts, load_part
+from iiir.parts.library import list_parts, load_part
 from iiir.registration import Model, quiet_open3d, register
 mode, out = sys.argv[1], {}
 for name in list_parts():

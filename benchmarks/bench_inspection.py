@@ -30,7 +30,7 @@ import numpy as np
 
 from iiir.inspect.measure import measure_centre, measure_mark
 from iiir.inspect.servo import ROI_PX
-from iiir.parts import load_part
+from iiir.parts.library import load_part
 from iiir.twin.camera import Lighting
 from iiir.twin.inspection import run_inspection
 

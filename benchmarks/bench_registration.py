@@ -38,7 +38,7 @@ from unittest import mock
 
 import numpy as np
 
-from iiir.parts import list_parts
+from iiir.parts.library import list_parts
 from iiir.registration import model_symmetries, pose_errors, quiet_open3d, register
 from iiir.registration.methods import METHODS
 from iiir.registration.problem import Proposal

@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 
 from iiir.figures.style import markdown_table
-from iiir.parts import list_parts
+from iiir.parts.library import list_parts
 from iiir.studies import registration as evaluation
 
 

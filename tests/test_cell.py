@@ -108,7 +108,7 @@ def test_plan_in_another_cell_with_another_belt_direction(tmp_path):
     np.testing.assert_allclose(p1[:3, 3] - p0[:3, 3], [0.0, 30.0 * dt, 0.0], atol=1e-9)
     # the carried target lies where the twin put the plate's target
     truth = json.loads(scan.with_name("plate.truth.json").read_text())
-    from iiir.parts import load_part
+    from iiir.parts.library import load_part
     from iiir.registration import carry_target
 
     s2r = np.array(OTHER["scanner2robot"])

@@ -7,7 +7,7 @@ import pytest
 from cli_helpers import run
 
 from iiir.inspect.calibration import Calibration, calibrate
-from iiir.parts import PARTS_DIR
+from iiir.parts.library import PARTS_DIR
 from iiir.twin.calibration import CalibrationTwin
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from cli_helpers import run
 
-from iiir.parts import load_part
+from iiir.parts.library import load_part
 from iiir.registration import Model, pose_errors
 
 
@@ -109,7 +109,7 @@ def _errors_against_truth(result_path, scan_path):
 
 @pytest.mark.parametrize("method", ["prior", "fast", "general"])
 def test_register_a_mesh_file_as_model(plate_scan, cell_file, tmp_path, method):
-    from iiir.parts import PARTS_DIR
+    from iiir.parts.library import PARTS_DIR
 
     out = tmp_path / "reg.json"
     mesh = PARTS_DIR / "plate" / "plate.ply"

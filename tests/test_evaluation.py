@@ -54,7 +54,7 @@ def test_summary_counts_match_the_rows():
 
 
 def test_tables_of_the_study():
-    from iiir.parts import load_part
+    from iiir.parts.library import load_part
     from iiir.registration import Model
 
     header, rows = ev.symmetry_table({"bracket": Model.from_part(load_part("bracket"))})
@@ -76,7 +76,7 @@ def test_tables_of_the_study():
 
 
 def test_largest_plane_share_counts_the_points_of_one_face():
-    from iiir.parts import load_part
+    from iiir.parts.library import load_part
     from iiir.registration import Model
 
     # 700 points on a face (z = 500), 300 on a wall standing 10 mm clear of it, 0.5 mm noise:

@@ -11,7 +11,7 @@ from iiir.cli import main
 from iiir.frames import make_transform
 from iiir.inspect.measure import area_mm2, measure_mark, table2
 from iiir.inspect.targeting import camera_pose
-from iiir.parts import load_part
+from iiir.parts.library import load_part
 from iiir.twin import scene
 from iiir.twin.camera import CameraModel, Lighting, PlateFace, model2camera, project_point, render
 from iiir.twin.cell import twin_cell

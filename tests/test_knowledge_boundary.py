@@ -17,7 +17,7 @@ import pytest
 import iiir
 from iiir.inspect.run import inspect_part
 from iiir.io import dumps_json
-from iiir.parts import load_part
+from iiir.parts.library import load_part
 from iiir.twin import scene
 from iiir.twin.camera import CameraModel
 from iiir.twin.inspection import InspectionTwin

@@ -8,7 +8,7 @@ import pytest
 from dask.distributed import LocalCluster
 
 from iiir import parallel
-from iiir.parts import load_part
+from iiir.parts.library import load_part
 from iiir.studies import inspection as inspection_study
 from iiir.studies import normal as normal_study
 from iiir.studies import registration as evaluation

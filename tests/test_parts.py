@@ -8,7 +8,8 @@ from scipy.spatial import ConvexHull
 
 from iiir import paper
 from iiir.frames import angles_from_normal
-from iiir.parts import PARTS_DIR, list_parts, load_part, shapes
+from iiir.parts import shapes
+from iiir.parts.library import PARTS_DIR, list_parts, load_part
 
 
 def test_the_library_has_the_required_parts():
@@ -51,7 +52,7 @@ def test_the_plate_has_the_papers_normal_and_mark_when_resting():
 
 
 def test_a_box_resting_anyhow_has_six_stable_faces():
-    from iiir.parts import STABILITY_MARGIN_MM, stable_poses
+    from iiir.parts.library import STABILITY_MARGIN_MM, stable_poses
 
     V, _, _ = shapes.build_part("box")
     assert len(stable_poses(V, V.mean(axis=0), STABILITY_MARGIN_MM)) == 6
@@ -61,7 +62,7 @@ def test_the_faces_dropped_unexamined_all_fail_the_face_by_face_test(rng, monkey
     """The single facets of a curved hull that the stable-pose search drops all at once are
     ones that its own test, face by face, rejects: with every face tested one by one, the
     same stable poses come out, bit for bit (random hulls at four scales, three margins)."""
-    from iiir import parts
+    from iiir.parts import library as parts_lib
 
     def rows(poses):
         return [
@@ -73,16 +74,16 @@ def test_the_faces_dropped_unexamined_all_fail_the_face_by_face_test(rng, monkey
         P = rng.normal(size=(2000, 3)) * np.array([30.0, 20.0, 8.0]) * scale
         com = P.mean(axis=0) + rng.normal(0.0, 0.5 * scale, 3)
         for margin in (0.0, 0.3 * scale, 1.0 * scale):
-            fast = parts.stable_poses(P, com, margin)
+            fast = parts_lib.stable_poses(P, com, margin)
             with monkeypatch.context() as m:
-                m.setattr(parts, "_may_hold", lambda V, c, faces, margin: list(faces.items()))
-                one_by_one = parts.stable_poses(P, com, margin)
+                m.setattr(parts_lib, "_may_hold", lambda V, c, faces, margin: list(faces.items()))
+                one_by_one = parts_lib.stable_poses(P, com, margin)
             assert rows(fast) == rows(one_by_one) and len(fast) >= 1, (scale, margin)
         hull = ConvexHull(P)
         faces: dict[tuple, list[int]] = {}
         for simplex, eq in zip(hull.simplices, hull.equations, strict=True):
             faces.setdefault(tuple(np.round(eq, 6)), []).extend(simplex.tolist())
-        kept = [key for key, _ in parts._may_hold(P, com, faces, 0.3 * scale)]
+        kept = [key for key, _ in parts_lib._may_hold(P, com, faces, 0.3 * scale)]
         assert kept == [key for key in faces if key in set(kept)]  # in order
         dropped += len(faces) - len(kept)
     assert dropped > 0  # it does drop some

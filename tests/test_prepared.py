@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from iiir.parts import load_part
+from iiir.parts.library import load_part
 from iiir.registration import Model, prepared, register, search, symmetry
 from iiir.registration import model as model_module
 from iiir.studies import registration as evaluation
@@ -163,7 +163,7 @@ def test_two_processes_writing_at_once_leave_a_file_that_reads(tmp_path):
     code = (
         "import sys, numpy as np\n"
         "from iiir import evaluation\n"
-        "from iiir.parts import load_part\n"
+        "from iiir.parts.library import load_part\n"
         "from iiir.registration import Model, register\n"
         "p = load_part('bracket')\n"
         "m = Model.from_mesh('bracket', p.vertices, p.triangles)\n"

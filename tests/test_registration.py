@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from iiir.frames import apply_transform, make_transform, perpendicular
 from iiir.inspect.cell import Belt, Cell
-from iiir.parts import list_parts, load_part
+from iiir.parts.library import list_parts, load_part
 from iiir.registration import (
     Model,
     carry_normal,

@@ -12,8 +12,8 @@ from iiir.cli import main
 from iiir.frames import make_transform, normal_from_angles
 from iiir.inspect.targeting import camera_pose
 from iiir.inspect.timing import reachable_interval
+from iiir.kinematics import sensitivity
 from iiir.kinematics.robot import ROBOTS_DIR, Robot
-from iiir.twin import motion
 
 
 def _published_joints(name):
@@ -238,7 +238,7 @@ def test_link_offset_sensitivity_matches_an_edited_description(irb, tmp_path):
     import torch
 
     q = np.array([[1.6, 1.0, 1.0, -0.6, -1.5, -1.5]])
-    S = motion.offset_sensitivity(irb, q)
+    S = sensitivity.offset_sensitivity(irb, q)
     text = (
         (ROBOTS_DIR / "abb_irb2400.urdf").read_text().replace('xyz="0.497 0 0"', 'xyz="0.498 0 0"')
     )

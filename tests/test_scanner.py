@@ -7,7 +7,7 @@ import open3d as o3d
 import pytest
 
 from iiir.frames import apply_transform, invert_transform
-from iiir.parts import load_part
+from iiir.parts.library import load_part
 from iiir.registration.scan import Scan, read_scan
 from iiir.twin.scanner import ScannerModel, TwinScan, scan_part
 

@@ -8,7 +8,7 @@ from iiir.figures import normal as fig_normal
 from iiir.inspect.plan import PlanSettings, plan_inspection
 from iiir.inspect.timing import box_window
 from iiir.kinematics.robot import Robot
-from iiir.parts import load_part
+from iiir.parts.library import load_part
 from iiir.studies import calibration as calibration_study
 from iiir.studies import inspection as inspection_study
 from iiir.studies import normal as normal_study

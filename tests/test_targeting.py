@@ -5,7 +5,7 @@ import pytest
 
 from iiir.frames import make_transform, normal_from_angles
 from iiir.inspect.targeting import angle_deg, camera_pose, fit_normal_lsa, locate_target
-from iiir.parts import load_part
+from iiir.parts.library import load_part
 
 NOISE = np.array([1.00, 0.85, 1.96])  # the scanner's per-point noise (Table 1), per axis of S
 

@@ -50,7 +50,7 @@ def _cmd_simulate_calibration(args: argparse.Namespace) -> int:
 
 
 def _cmd_parts(args: argparse.Namespace) -> int:
-    from iiir.parts import list_parts, load_part
+    from iiir.parts.library import list_parts, load_part
 
     parts = [load_part(name) for name in list_parts()]
     if args.json:
@@ -76,7 +76,7 @@ def _cmd_parts(args: argparse.Namespace) -> int:
 
 
 def _cmd_scan(args: argparse.Namespace) -> int:
-    from iiir.parts import load_part
+    from iiir.parts.library import load_part
     from iiir.registration.scan import SCAN_EXTENSIONS
     from iiir.twin.scanner import scan_part
 
@@ -176,7 +176,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     from iiir.inspect.cell import Cell
     from iiir.inspect.plan import PLAN_DT_S, PlanSettings, plan_inspection
     from iiir.kinematics.robot import Robot
-    from iiir.parts import load_part
+    from iiir.parts.library import load_part
     from iiir.registration.scan import read_scan
 
     if bool(args.part) == bool(args.model):
@@ -238,7 +238,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from iiir.io import write_json
-    from iiir.parts import load_part
+    from iiir.parts.library import load_part
     from iiir.twin.camera import Lighting
     from iiir.twin.inspection import run_inspection
 

@@ -61,7 +61,7 @@ def planar_errors(names: Sequence[str], table: list[dict], methods: Sequence[str
 
 
 def pick_errors(runs: dict) -> plt.Figure:
-    """Figs. 5 and 6 of the seed's pick experiment reproduced: XY and Z errors per trial at
+    """Figs. 5 and 6 of Kwon et al.'s pick experiment reproduced: XY and Z errors per trial at
     each belt speed, the paper's pipeline and the improved one."""
     speeds = sorted({v for _, v in runs})
     fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)

@@ -24,7 +24,7 @@ from typing import Protocol
 import numpy as np
 
 from iiir.inspect.cell import Cell
-from iiir.parts import Part
+from iiir.parts.library import Part
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from iiir.inspect.timing import (
     window_times,
 )
 from iiir.kinematics.robot import Robot
-from iiir.parts import Part
+from iiir.parts.library import Part
 from iiir.registration import Model, RegistrationResult, register
 
 #: Poses every dt (s) along the window.

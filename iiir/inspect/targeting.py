@@ -16,7 +16,7 @@ import numpy as np
 from scipy.linalg import eigh
 
 from iiir.frames import check_points, check_transform, check_unit_vector, make_transform
-from iiir.parts import camera_position
+from iiir.parts.library import camera_position
 
 
 def camera_pose(

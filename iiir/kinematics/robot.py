@@ -13,7 +13,7 @@ The IK solvers sit beside the robot in :mod:`iiir.kinematics.ik` (:meth:`Robot.i
 :meth:`Robot.ik_trajectory` and :meth:`Robot.ik_closed_form` call them); what
 the robot can follow along the belt is the timing stage's
 (:func:`iiir.inspect.timing.reachable_span`); how its link errors reach the camera is
-:func:`iiir.twin.motion.offset_sensitivity`.
+:func:`iiir.kinematics.sensitivity.offset_sensitivity`.
 """
 
 from __future__ import annotations

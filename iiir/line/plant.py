@@ -1,5 +1,5 @@
-"""The plant description (``PLANT.yaml``) of the supervised line (Borangiu et al., section 7), and its
-secrets.
+"""The plant description (``PLANT.yaml``) of the supervised line (Borangiu et al., section 7),
+and its secrets.
 
 ``stations``: each with ``name``, ``endpoint`` (``opc.tcp://127.0.0.1:PORT``), ``cell``
 (``inspect`` or ``pick``), ``variables`` and ``signals`` (extra items to supervise beside the

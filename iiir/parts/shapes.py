@@ -19,7 +19,7 @@ import open3d as o3d
 from iiir import paper
 from iiir.frames import normal_from_angles
 from iiir.io import atomic_path, write_json
-from iiir.parts import PARTS_DIR
+from iiir.parts.library import PARTS_DIR
 
 SEGMENTS = 64
 CHAMFER_MM = 12.0

@@ -35,11 +35,11 @@ class TrainedObject:
 
     @property
     def dispersion(self) -> np.ndarray:
-        """(max - min) / mean per ruler, the seed's Table 1."""
+        """(max - min) / mean per ruler, the paper's Table 1."""
         return (self.polar_max - self.polar_min) / self.polar_mean
 
     def table1(self) -> list[list]:
-        """The seed's Table 1 for this object: per ruler min, max, mean, dispersion."""
+        """The paper's Table 1 for this object: per ruler min, max, mean, dispersion."""
         return [
             [k + 1, self.polar_min[k], self.polar_max[k], self.polar_mean[k], self.dispersion[k]]
             for k in range(len(self.polar_mean))
@@ -204,7 +204,7 @@ def calibrate_paper_tolerance(
 
 
 def polar_table(blobs: list[Blob], n_rulers: int = 10, scale: float = 1.0) -> list[list]:
-    """The seed's Table 1 for an object shown several times: per parameter P_i (the polar
+    """The paper's Table 1 for an object shown several times: per parameter P_i (the polar
     signature's ruler i, from the MIA, in px times ``scale``) min, max, mean, the dispersion
     (max - min) / mean, and the number of ruler tools that measure it."""
     P = [polar_signature(b, n_rulers, normalize=False) * scale for b in blobs]

@@ -12,7 +12,7 @@ from iiir import paper
 from iiir.inspect.measure import area_mm2, measure_mark, pooled_table2
 from iiir.inspect.run import InspectionRun
 from iiir.parallel import map_tasks
-from iiir.parts import Part
+from iiir.parts.library import Part
 from iiir.twin.camera import CameraModel, Lighting, PlateFace, model2camera, render
 from iiir.twin.inspection import run_inspection
 from iiir.twin.motion import ERROR_SOURCES, ErrorModel

@@ -9,7 +9,7 @@ import numpy as np
 
 from iiir import paper
 from iiir.parallel import map_tasks
-from iiir.parts import Part
+from iiir.parts.library import Part
 from iiir.registration import (
     Model,
     register,

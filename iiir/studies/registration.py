@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from iiir.frames import apply_transform, make_transform
 from iiir.parallel import map_tasks
-from iiir.parts import Part, load_part
+from iiir.parts.library import Part, load_part
 from iiir.registration import (
     Model,
     model_symmetries,

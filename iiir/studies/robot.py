@@ -9,7 +9,7 @@ import numpy as np
 
 from iiir import paper
 from iiir.inspect.timing import reachable_interval
-from iiir.parts import Part
+from iiir.parts.library import Part
 from iiir.studies.inspection import resting_on_the_belt
 from iiir.studies.summary import rms, summary_row
 from iiir.studies.window import follow_path
@@ -46,13 +46,16 @@ def encoder_lag_study(robot, joints, path, rate_hz: float, counts, taus_s) -> di
     """Notebook 06: the camera's motion error from encoder quantisation (RMS position and
     relative speed per counts per revolution) and from servo lag (means after the first
     second, per time constant)."""
+    from iiir.kinematics import sensitivity
     from iiir.twin import motion
 
     dt = 1 / rate_hz
     cut = slice(int(rate_hz), None)  # after the first second: the servo has settled
-    enc = [motion.camera_motion_error(robot, motion.quantise(joints, c), path, dt) for c in counts]
+    enc = [
+        sensitivity.camera_motion_error(robot, motion.quantise(joints, c), path, dt) for c in counts
+    ]
     lag = [
-        motion.camera_motion_error(robot, motion.servo_response(joints, dt, tau), path, dt)
+        sensitivity.camera_motion_error(robot, motion.servo_response(joints, dt, tau), path, dt)
         for tau in taus_s
     ]
     return {

@@ -11,7 +11,7 @@ import numpy as np
 
 from iiir import paper
 from iiir.parallel import map_tasks
-from iiir.parts import Part
+from iiir.parts.library import Part
 from iiir.studies.summary import summary_row
 
 #: The columns of :func:`window_trials`' rows.

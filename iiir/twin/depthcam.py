@@ -28,7 +28,7 @@ import open3d as o3d
 from scipy.spatial.transform import Rotation
 
 from iiir.frames import apply_transform, invert_transform, make_transform
-from iiir.parts import Part, raycasting_scene
+from iiir.parts.library import Part, raycasting_scene
 from iiir.twin.scanner import TwinScan
 
 

@@ -38,7 +38,7 @@ from iiir.inspect.measure import table2
 from iiir.inspect.messages import Frame, Knowledge, Tick
 from iiir.inspect.run import InspectionRun, inspect_part
 from iiir.kinematics.robot import Robot
-from iiir.parts import Part
+from iiir.parts.library import Part
 from iiir.twin.calibration import CalibrationTwin
 from iiir.twin.camera import CameraModel, Lighting, PlateFace, model2camera, render
 from iiir.twin.cell import scanner_for, twin_cell

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from iiir.parts import load_part
+from iiir.parts.library import load_part
 from iiir.twin.inspection import run_inspection
 from iiir.twin.pickcell import run_pick
 

@@ -23,7 +23,7 @@ import open3d as o3d
 
 from iiir.frames import apply_transform, check_transform, invert_transform
 from iiir.io import read_json, write_json
-from iiir.parts import Part, raycasting_scene
+from iiir.parts.library import Part, raycasting_scene
 from iiir.registration.scan import Scan, read_scan, write_scan
 from iiir.twin import scene
 from iiir.twin.scene import TABLE1_NOISE_MM
