@@ -1,4 +1,4 @@
-"""Plain-file input and output: JSON, CSV, atomic writes.
+"""Plain-file input and output: JSON, CSV, atomic writes, and validated file formats.
 
 Every writer goes through :func:`atomic_write`, so an interrupted or failed
 run never leaves a half-written file behind: data goes to a temporary file in
@@ -15,9 +15,10 @@ import re
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
 
 def _current_umask() -> int:
@@ -155,3 +156,54 @@ def write_numeric_csv(
     lines = [",".join(columns)]
     lines += [",".join(fmt % v for v in row) for row in np.asarray(data, float)]
     return atomic_write(path, "\n".join(lines) + "\n")
+
+
+def _finite(v):
+    if not np.all(np.isfinite(v)):
+        raise ValueError("must be finite")
+    return v
+
+
+#: Field types of the validated files: three finite numbers; a finite positive number; a
+#: 4 x 4 matrix of finite numbers.
+Vec3 = Annotated[tuple[float, float, float], AfterValidator(_finite)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Matrix4 = Annotated[
+    tuple[
+        tuple[float, float, float, float],
+        tuple[float, float, float, float],
+        tuple[float, float, float, float],
+        tuple[float, float, float, float],
+    ],
+    AfterValidator(_finite),
+]
+
+
+class FileModel(BaseModel):
+    """The base of every validated file format (``cell.json``, ``part.json``, ``PLANT.yaml``):
+    unknown fields are refused, values are checked where the file is read."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+def validated(model: type[FileModel], data: Any, what: str) -> Any:
+    """``data`` checked against a file format; ``ValueError`` naming the first bad field."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ""
+        for x in err["loc"]:
+            if isinstance(x, int):
+                where += f"[{x}]"
+            elif str(x).isidentifier():  # a field (not a union member's or validator's tag)
+                where += f".{x}" if where else str(x)
+        kind = err["type"]
+        if kind == "extra_forbidden":
+            text = f"unknown field {where}"
+        elif kind == "missing":
+            text = f"missing field {where}"
+        else:
+            msg = err["msg"].removeprefix("Value error, ")
+            text = f"{where}: {msg}" if where else msg
+        raise ValueError(f"{what}: {text}") from None

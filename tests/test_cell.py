@@ -73,7 +73,7 @@ def test_a_calibration_file_may_stand_for_scanner2robot(tmp_path):
 @pytest.mark.parametrize(
     "change, message",
     [
-        ({"scanner": {"noise": 1.0}}, "unknown field 'noise'"),
+        ({"scanner": {"noise": 1.0}}, "unknown field scanner.noise"),
         ({"belt": {**OTHER["belt"], "speed_mm_s": 0}}, "speed_mm_s"),
         ({"belt": {"point_in_robot": [0, 0, 0]}}, "missing field"),
         ({"belt": {**OTHER["belt"], "normal_in_robot": [0, 0, 0]}}, "must not be zero"),

@@ -183,14 +183,23 @@ def test_register_viewpoint_garbage_names_the_option(plate_scan, tmp_path, capsy
 
 
 @pytest.mark.parametrize("text", ["[1, 2, 3]", "42", '"a string"', '{"model2scanner": "x"}'])
-def test_a_truth_file_that_is_not_an_object_exits_2(plate_scan, tmp_path, capsys, text):
+def test_registration_never_reads_the_truth_beside_a_scan(plate_scan, tmp_path, capsys, text):
+    """``iiir register`` is a method: the twin's truth file beside a scan is not its input.
+    Whatever lies there, the answer is the one without it; the twin's own reader refuses a
+    malformed truth file in one line."""
+    from iiir.twin.scanner import TwinScan
+
     scan = tmp_path / "s.ply"
     scan.write_bytes(plate_scan.read_bytes())
-    (tmp_path / "s.truth.json").write_text(text)
     capsys.readouterr()
-    assert run(["register", "plate", str(scan)]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "truth file" in err and "Traceback" not in err
+    assert run(["register", "plate", str(scan)]) == 0
+    alone = json.loads(capsys.readouterr().out)
+    (tmp_path / "s.truth.json").write_text(text)
+    assert run(["register", "plate", str(scan)]) == 0
+    beside = json.loads(capsys.readouterr().out)
+    assert beside["model2scanner"] == alone["model2scanner"]
+    with pytest.raises(ValueError, match="truth file"):
+        TwinScan.load(scan)
 
 
 def test_open3d_warnings_go_into_the_json_not_stderr(tmp_path, capfd):

@@ -114,7 +114,7 @@ def test_a_dropped_in_part_loads(tmp_path):
         ({"point_mm": [0, 0, 40], "normal": [0, 0, 2], "standoff_mm": 150}, "unit length"),
         ({"point_mm": [0, 0, 40], "normal": [0, 0, -1], "standoff_mm": 150}, "into the part"),
         ({"point_mm": [0, 0, 40], "normal": [0, 0, 1], "standoff_mm": -1}, "standoff"),
-        ({"point_mm": [0, "x", 40], "normal": [0, 0, 1], "standoff_mm": 1}, "three numbers"),
+        ({"point_mm": [0, "x", 40], "normal": [0, 0, 1], "standoff_mm": 1}, "point_mm"),
     ],
 )
 def test_bad_targets_are_refused(tmp_path, target, message):
@@ -130,7 +130,10 @@ def test_an_open_or_missing_mesh_is_refused(tmp_path):
         "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
         "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
     )
-    spec = {"mesh": "mesh.ply", "target": {"point_mm": [0, 0, 0], "normal": [0, 0, 1]}}
+    spec = {
+        "mesh": "mesh.ply",
+        "target": {"point_mm": [0, 0, 0], "normal": [0, 0, 1], "standoff_mm": 100},
+    }
     (folder / "part.json").write_text(json.dumps(spec))
     with pytest.raises(ValueError, match="not a closed surface"):
         load_part(folder)

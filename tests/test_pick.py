@@ -3,20 +3,17 @@ against the twin's truth; the pipelines behind the link; the pick command."""
 
 from __future__ import annotations
 
-import ast
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from twin_refs import twin_references
 
-import iiir
 from iiir.cli import main
 from iiir.kinematics.scara import Scara
 from iiir.pick import kwon
-from iiir.studies.pick import run_pick
-from iiir.twin.pickcell import BELT_Z, PickErrors, PickLink, PickTwin
+from iiir.twin.pickcell import BELT_Z, PickErrors, PickTwin, pick_once, run_pick
 
 # --------------------------------------------------------------------------- the SCARA
 
@@ -87,8 +84,8 @@ def test_improved_measurement_and_tracking_recover_the_truth():
     the twin's to a tenth of a mm; with every source, the speed fitted through the exposure
     stamps is the belt's within the fluctuation the twin adds."""
     twin = PickTwin(30.0, 3, PickErrors.none(), height=45.0)
-    cal = kwon.teach_improved(twin.link)
-    for k, frame in enumerate(twin.link.frames()):
+    cal = kwon.teach_improved(twin.cell(), twin.teaching(kwon.TEACHING["improved"]))
+    for k, frame in enumerate(twin.frames()):
         if k % 7 or kwon.touches_border(kwon.part_mask(frame.top)):
             continue
         xy, h = kwon.measure_improved(cal, frame, BELT_Z, 30.0)
@@ -102,11 +99,11 @@ def test_paper_reach_time_error_explains_its_pick_error():
     twin's robot takes its joints' trapezoids. With no error sources, the pick lands short by
     the belt speed times the difference, give or take the centre's own error."""
     twin = PickTwin(30.0, 0, PickErrors.none(), height=8.0)  # low: little parallax
-    plan = kwon.pick_paper(twin.link)
+    _, plan = pick_once(twin, "paper")
     out = twin.outcome()
     cmd = twin._truth.command
-    predicted = kwon._reach_paper(twin.link, plan.target, plan.speed_percent)
-    actual = cmd["arrive"] - plan.sent_at
+    predicted = kwon._reach_paper(twin.cell(), plan.target, plan.command.speed_percent)
+    actual = cmd["arrive"] - plan.command.sent_at
     frame_age = 0.002  # with the sources off, a frame still takes the twin's least transfer
     lag = actual - predicted + frame_age
     assert lag > 0.05  # the joints' trapezoids take longer than distance / Cartesian speed
@@ -128,30 +125,26 @@ def test_same_seed_same_rows():
 # --------------------------------------------------------------------------- the boundary
 
 
-class _Guard:
-    """The link's public face only: reaching for anything else fails the test."""
-
-    PUBLIC = {n for n in dir(PickLink) if not n.startswith("_")}
-
-    def __init__(self, link):
-        self._link = link
-
-    def __getattr__(self, name):
-        if name not in self.PUBLIC:
-            raise AssertionError(f"a method reached past the link: {name}")
-        return getattr(self._link, name)
-
-
 @pytest.mark.parametrize("method", ["paper", "improved"])
-def test_methods_see_only_the_link(method):
+def test_a_pipeline_holds_messages_only(method):
+    """A pipeline is taught from the cell's description and teaching data, then sees the
+    frames one by one; neither it nor its calibration reaches any object of the twin."""
     twin = PickTwin(30.0, 1)
-    guard = _Guard(twin.link)
-    cal = (kwon.teach_paper if method == "paper" else kwon.teach_improved)(guard)
-    plan = (kwon.pick_paper if method == "paper" else kwon.pick_improved)(guard, cal)
-    assert np.all(np.isfinite(plan.target))
-    tree = ast.parse((Path(iiir.__file__).parent / "kwon.py").read_text())
-    names = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
-    assert not {"_twin", "_truth"} & names
+    teach, pipeline = kwon.PIPELINES[method]
+    cal = teach(twin.cell(), twin.teaching(kwon.TEACHING[method]))
+    picker = pipeline(twin.cell(), cal)
+    command = next(c for f in twin.frames() if (c := picker.on_frame(f)) is not None)
+    assert np.all(np.isfinite(command.target)) and command is picker.plan.command
+    assert twin_references(picker) == [] and twin_references(cal) == []
+    assert twin_references(twin.cell()) == []
+
+
+def test_the_reference_check_finds_a_twin_object():
+    """The check above is not blind: a pipeline handed the twin is caught."""
+    twin = PickTwin(30.0, 1)
+    picker = kwon.PaperPick(twin.cell(), None)
+    picker.cal = twin  # a deliberate leak
+    assert twin_references(picker) == [".cal"]
 
 
 # --------------------------------------------------------------------------- the command

@@ -162,7 +162,7 @@ def test_two_processes_writing_at_once_leave_a_file_that_reads(tmp_path):
     that reads it gets the pose the two got."""
     code = (
         "import sys, numpy as np\n"
-        "from iiir import evaluation\n"
+        "from iiir.studies import registration as evaluation\n"
         "from iiir.parts.library import load_part\n"
         "from iiir.registration import Model, register\n"
         "p = load_part('bracket')\n"

@@ -34,35 +34,47 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import Field, model_validator
 
 from iiir.frames import check_transform, invert_transform, make_transform, nearest_rotation
-from iiir.io import read_json, write_json
-
-CELL_FIELDS = {
-    "name",
-    "scanner2robot",
-    "calibration",
-    "belt",
-    "scanner",
-    "robot",
-    "working_range_x_mm",
-}
-BELT_FIELDS = {"point_in_robot", "normal_in_robot", "direction_in_robot", "speed_mm_s"}
-SCANNER_FIELDS = {"noise_mm", "viewpoints_in_scanner"}
+from iiir.io import FileModel, Matrix4, Positive, Vec3, read_json, validated, write_json
 
 
-def _vector(value, what: str, n: int = 3) -> np.ndarray:
-    try:
-        v = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be {n} numbers") from None
-    if v.shape != (n,) or not np.all(np.isfinite(v)):
-        raise ValueError(f"{what} must be {n} finite numbers")
-    return v
+class BeltFile(FileModel):
+    point_in_robot: Vec3
+    normal_in_robot: Vec3
+    direction_in_robot: Vec3
+    speed_mm_s: Positive
+
+
+class ScannerFile(FileModel):
+    noise_mm: Positive | tuple[Positive, Positive, Positive] | None = None
+    viewpoints_in_scanner: list[Vec3] | None = Field(default=None, min_length=1)
+
+
+class CellFile(FileModel):
+    """``cell.json`` as written (see the module)."""
+
+    name: str = ""
+    scanner2robot: Matrix4 | None = None
+    calibration: str | None = None
+    belt: BeltFile | None = None
+    scanner: ScannerFile | None = None
+    robot: str | None = None
+    working_range_x_mm: tuple[float, float] | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if (self.scanner2robot is None) == (self.calibration is None):
+            raise ValueError("needs exactly one of 'scanner2robot' or 'calibration'")
+        rng = self.working_range_x_mm
+        if rng is not None and not (np.all(np.isfinite(rng)) and rng[0] < rng[1]):
+            raise ValueError("working_range_x_mm must be [min, max] with min < max")
+        return self
 
 
 def _unit(value, what: str) -> np.ndarray:
-    v = _vector(value, what)
+    v = np.asarray(value, dtype=float)
     if np.linalg.norm(v) < 1e-12:
         raise ValueError(f"{what} must not be zero")
     return v / np.linalg.norm(v)
@@ -79,34 +91,24 @@ class Belt:
 
     @classmethod
     def from_dict(cls, d: Any, what: str = "belt") -> Belt:
-        if not isinstance(d, dict):
-            raise ValueError(f"{what} must be an object with {', '.join(sorted(BELT_FIELDS))}")
-        unknown = set(d) - BELT_FIELDS
-        if unknown:
-            raise ValueError(f"{what}: unknown field {sorted(unknown)[0]!r}")
-        missing = BELT_FIELDS - set(d)
-        if missing:
-            raise ValueError(f"{what}: missing field {sorted(missing)[0]!r}")
-        normal = _unit(d["normal_in_robot"], f"{what}.normal_in_robot")
-        direction = _unit(d["direction_in_robot"], f"{what}.direction_in_robot")
+        return cls.from_file(validated(BeltFile, d, what), what)
+
+    @classmethod
+    def from_file(cls, f: BeltFile, what: str = "belt") -> Belt:
+        normal = _unit(f.normal_in_robot, f"{what}.normal_in_robot")
+        direction = _unit(f.direction_in_robot, f"{what}.direction_in_robot")
         if abs(direction @ normal) > np.sin(np.radians(5.0)):
             raise ValueError(
                 f"{what}.direction_in_robot must lie in the belt's plane (it is "
                 f"{np.degrees(np.arcsin(min(abs(direction @ normal), 1.0))):.1f} deg out of it)"
             )
-        try:
-            speed = float(d["speed_mm_s"])
-        except (TypeError, ValueError):
-            raise ValueError(f"{what}.speed_mm_s must be a number") from None
-        if not (np.isfinite(speed) and speed > 0):
-            raise ValueError(f"{what}.speed_mm_s must be a positive number of mm/s")
         # the direction, made exactly orthogonal to the normal
         direction = direction - (direction @ normal) * normal
         return cls(
-            _vector(d["point_in_robot"], f"{what}.point_in_robot"),
+            np.array(f.point_in_robot),
             normal,
             direction / np.linalg.norm(direction),
-            speed,
+            float(f.speed_mm_s),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -183,65 +185,27 @@ class Cell:
 
         if not isinstance(d, dict):
             raise ValueError(f"{what} must be a JSON object")
-        unknown = set(d) - CELL_FIELDS
-        if unknown:
-            raise ValueError(f"{what}: unknown field {sorted(unknown)[0]!r}")
-        if ("scanner2robot" in d) == ("calibration" in d):
-            raise ValueError(f"{what} needs exactly one of 'scanner2robot' or 'calibration'")
-        if "calibration" in d:
-            if not isinstance(d["calibration"], str):
-                raise ValueError(f"{what}.calibration must be the path of an iiir calibrate output")
-            cal_path = Path(d["calibration"])
+        f: CellFile = validated(CellFile, d, what)
+        if f.calibration is not None:
+            cal_path = Path(f.calibration)
             if not cal_path.is_absolute() and base is not None:
                 cal_path = base / cal_path
             s2r = Calibration.load(cal_path).scanner2robot
         else:
-            s2r = check_transform(d["scanner2robot"], f"{what}.scanner2robot")
+            s2r = check_transform(f.scanner2robot, f"{what}.scanner2robot")
         if abs(np.linalg.det(s2r[:3, :3])) < 1e-9:
             raise ValueError(f"{what}.scanner2robot is singular")
-        belt = Belt.from_dict(d["belt"], f"{what}.belt") if d.get("belt") is not None else None
+        belt = Belt.from_file(f.belt, f"{what}.belt") if f.belt is not None else None
         noise = viewpoints = None
-        scanner = d.get("scanner")
-        if scanner is not None:
-            if not isinstance(scanner, dict):
-                raise ValueError(f"{what}.scanner must be an object")
-            unknown = set(scanner) - SCANNER_FIELDS
-            if unknown:
-                raise ValueError(f"{what}.scanner: unknown field {sorted(unknown)[0]!r}")
-            if scanner.get("noise_mm") is not None:
-                try:
-                    noise = np.asarray(scanner["noise_mm"], dtype=float).reshape(-1)
-                except (TypeError, ValueError):
-                    raise ValueError(
-                        f"{what}.scanner.noise_mm must be a number or [x, y, z] numbers"
-                    ) from None
-                if noise.shape not in ((1,), (3,)) or not np.all(np.isfinite(noise) & (noise > 0)):
-                    raise ValueError(
-                        f"{what}.scanner.noise_mm must be a positive number of mm, or three "
-                        "(per scanner axis)"
-                    )
-                noise = float(noise[0]) if noise.shape == (1,) else noise
-            if scanner.get("viewpoints_in_scanner") is not None:
-                try:
-                    viewpoints = np.asarray(scanner["viewpoints_in_scanner"], float).reshape(-1, 3)
-                except (TypeError, ValueError):
-                    raise ValueError(
-                        f"{what}.scanner.viewpoints_in_scanner must be a list of [x, y, z]"
-                    ) from None
-                if not len(viewpoints) or not np.all(np.isfinite(viewpoints)):
-                    raise ValueError(
-                        f"{what}.scanner.viewpoints_in_scanner must be finite [x, y, z] points"
-                    )
-        robot = d.get("robot")
-        if robot is not None and not isinstance(robot, str):
-            raise ValueError(f"{what}.robot must be a robot's name (see `iiir robots`)")
-        rng = d.get("working_range_x_mm")
-        if rng is not None:
-            lo, hi = _vector(rng, f"{what}.working_range_x_mm", 2)
-            if not lo < hi:
-                raise ValueError(f"{what}.working_range_x_mm must be [min, max] with min < max")
-            rng = (float(lo), float(hi))
-        return cls(s2r, belt, noise, viewpoints, robot, rng, str(d.get("name", "")))
+        if f.scanner is not None:
+            if f.scanner.noise_mm is not None:
+                noise = np.asarray(f.scanner.noise_mm, dtype=float)
+                noise = float(noise) if noise.ndim == 0 else noise
+            if f.scanner.viewpoints_in_scanner is not None:
+                viewpoints = np.asarray(f.scanner.viewpoints_in_scanner, dtype=float)
+        rng = f.working_range_x_mm
+        rng = None if rng is None else (float(rng[0]), float(rng[1]))
+        return cls(s2r, belt, noise, viewpoints, f.robot, rng, f.name)
 
     @classmethod
     def load(cls, path: str | Path) -> Cell:

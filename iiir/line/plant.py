@@ -18,15 +18,18 @@ station's certificate and key, the supervisor's) are generated at first use, nev
 from __future__ import annotations
 
 import os
+import re
 import secrets as _secrets
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
+from pydantic import Field, field_validator
 
-CELLS = ("inspect", "pick")
+from iiir.io import FileModel, validated
+
 STANDARD_VARIABLES = {
     "state": "idle",
     "busy": False,
@@ -38,9 +41,6 @@ STANDARD_VARIABLES = {
     "event_seq": 0,
     "event_log": "[]",
 }
-ACTIONS = ("Abort", "Kill", "Detach", "Execute", "Call", "takeover", "log")
-POLICIES = ("Basic256Sha256_SignAndEncrypt", "Basic256Sha256_Sign")
-ROLES = ("supervisor", "viewer")
 
 
 @dataclass(frozen=True)
@@ -99,39 +99,98 @@ class Plant:
         return next(u for u, r in self.users.items() if r == "supervisor")
 
 
-def _path(where: str, key: str) -> str:
-    return f"{where}.{key}" if where else key
+Cell = Literal["inspect", "pick"]
+Action = Literal["Abort", "Kill", "Detach", "Execute", "Call", "takeover", "log"]
+Policy = Literal["Basic256Sha256_SignAndEncrypt", "Basic256Sha256_Sign"]
+Role = Literal["supervisor", "viewer"]
+Identifier = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")]
+ENDPOINT = re.compile(r"^opc\.tcp://127\.0\.0\.1:(\d+)(/.*)?$")
 
 
-class _Fields:
-    """Reads one mapping of the file, naming each field by its path on failure."""
+class SuperviseFile(FileModel):
+    mode: Literal["periodic", "permanent"]
+    interval_ms: int | None = Field(default=None, ge=10, le=60000)
 
-    def __init__(self, data: Any, where: str, allowed: set[str], required: set[str] = frozenset()):
-        if not isinstance(data, dict):
-            raise ValueError(f"{where} must be a mapping")
-        unknown = sorted(set(data) - allowed)
-        if unknown:
-            raise ValueError(f"unknown field {_path(where, unknown[0])}")
-        missing = sorted(required - set(data))
-        if missing:
-            raise ValueError(f"missing field {_path(where, missing[0])}")
-        self.data, self.where = data, where
 
-    def get(self, key: str, kind, default=None):
-        v = self.data.get(key, default)
-        if v is None:
-            return v
-        ok = isinstance(v, kind) and not (kind in (int, float) and isinstance(v, bool))
-        if kind is float and isinstance(v, int) and not isinstance(v, bool):
-            v, ok = float(v), True
-        if not ok:
-            name = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
-            raise ValueError(f"{_path(self.where, key)} must be a {name}, got {v!r}")
+class WorkFile(FileModel):
+    mode: Literal["twin", "simulated"]
+    seconds: float = Field(default=0.5, ge=0, allow_inf_nan=False)
+
+
+class LoadFile(FileModel):
+    variables: int = Field(default=0, ge=0)
+    rate_hz: float = Field(default=0.0, ge=0, allow_inf_nan=False)
+
+
+class StationFile(FileModel):
+    name: str
+    endpoint: str
+    cell: Cell
+    variables: dict[Identifier, bool | int | float | str] = {}
+    signals: dict[Identifier, bool] = {}
+    supervise: SuperviseFile = SuperviseFile(mode="periodic", interval_ms=250)
+    takes_over: list[Cell] = []
+    work: WorkFile = WorkFile(mode="twin")
+    load: LoadFile = LoadFile()
+
+    @field_validator("endpoint")
+    @classmethod
+    def _loopback(cls, v: str) -> str:
+        m = ENDPOINT.match(v)
+        if m is None or not 0 < int(m[1]) < 65536:
+            raise ValueError(f"must be opc.tcp://127.0.0.1:PORT, got {v!r}")
         return v
+
+
+class ActionFile(FileModel):
+    action: Action
+    station: str = "self"
+    program: str | None = None
+    args: int | float | str | None = None
+
+
+class RuleFile(FileModel):
+    when: str
+    do: list[ActionFile]
+    name: str | None = None
+
+
+class BatchFile(FileModel):
+    parts: int = Field(ge=1, le=100000)
+    route: list[Cell] = Field(min_length=1)
+
+
+class SecurityFile(FileModel):
+    policy: Policy = "Basic256Sha256_SignAndEncrypt"
+    users: dict[Identifier, Role]
+    secrets: str = ".secrets"
+
+
+class SupervisorFile(FileModel):
+    keepalive_ms: int = Field(default=250, ge=50, le=10000)
+    stall_s: float = Field(default=2.0, gt=0, allow_inf_nan=False)
+
+
+class PlantFile(FileModel):
+    """``PLANT.yaml`` as written (see the module)."""
+
+    stations: list[StationFile] = Field(min_length=1)
+    rules: list[RuleFile] = []
+    batch: BatchFile
+    security: SecurityFile
+    supervisor: SupervisorFile = SupervisorFile()
+
+
+CELLS: tuple[str, ...] = get_args(Cell)
+ACTIONS: tuple[str, ...] = get_args(Action)
+POLICIES: tuple[str, ...] = get_args(Policy)
+ROLES: tuple[str, ...] = get_args(Role)
 
 
 def load_plant(path: str | Path) -> Plant:
     """Read and check a plant file (see the module)."""
+    from iiir.line.rules import compile_condition
+
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"plant file not found: {p}")
@@ -139,94 +198,38 @@ def load_plant(path: str | Path) -> Plant:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         raise ValueError(f"{p} is not valid YAML ({str(exc).splitlines()[0]})") from None
-    top = _Fields(
-        data,
-        "",
-        {"stations", "rules", "batch", "security", "supervisor"},
-        {"stations", "batch", "security"},
-    )
+    if not isinstance(data, dict):
+        raise ValueError(f"plant file {p} must be a mapping")
+    f: PlantFile = validated(PlantFile, data, f"plant file {p}")
     stations = []
-    raw = top.get("stations", list)
-    if not raw:
-        raise ValueError("stations must list at least one station")
-    for k, s in enumerate(raw):
+    for k, s in enumerate(f.stations):
         where = f"stations[{k}]"
-        f = _Fields(
-            s,
-            where,
-            {
-                "name",
-                "endpoint",
-                "cell",
-                "variables",
-                "signals",
-                "supervise",
-                "takes_over",
-                "work",
-                "load",
-            },
-            {"name", "endpoint", "cell"},
-        )
-        name = f.get("name", str)
-        endpoint = f.get("endpoint", str)
-        prefix = "opc.tcp://127.0.0.1:"
-        port_text = endpoint[len(prefix) :].split("/")[0] if endpoint.startswith(prefix) else ""
-        if not port_text.isdigit() or not 0 < int(port_text) < 65536:
-            raise ValueError(f"{where}.endpoint must be opc.tcp://127.0.0.1:PORT, got {endpoint!r}")
-        cell = f.get("cell", str)
-        if cell not in CELLS:
-            raise ValueError(f"{where}.cell must be one of {', '.join(CELLS)}, got {cell!r}")
-        variables = f.get("variables", dict, {}) or {}
-        for v, init in variables.items():
-            if v in STANDARD_VARIABLES or not str(v).isidentifier():
+        for v in s.variables:
+            if v in STANDARD_VARIABLES:
                 raise ValueError(f"{where}.variables.{v} is not a free identifier")
-            if not isinstance(init, (bool, int, float, str)):
-                raise ValueError(f"{where}.variables.{v} must start as a number, text or bool")
-        signals = f.get("signals", dict, {}) or {}
-        for v, init in signals.items():
-            if not isinstance(init, bool) or not str(v).isidentifier() or v in variables:
+        for v in s.signals:
+            if v in s.variables:
                 raise ValueError(
                     f"{where}.signals.{v} must be a free identifier starting as a bool"
                 )
-        sup = _Fields(
-            f.get("supervise", dict, {"mode": "periodic", "interval_ms": 250}),
-            f"{where}.supervise",
-            {"mode", "interval_ms"},
-            {"mode"},
-        )
-        mode = sup.get("mode", str)
-        if mode not in ("periodic", "permanent"):
-            raise ValueError(f"{where}.supervise.mode must be periodic or permanent, got {mode!r}")
-        interval = sup.get("interval_ms", int, 250 if mode == "periodic" else 20)
-        if not 10 <= interval <= 60000:
-            raise ValueError(f"{where}.supervise.interval_ms must be 10 to 60000, got {interval}")
-        takes = f.get("takes_over", list, []) or []
-        for c in takes:
-            if c not in CELLS:
-                raise ValueError(f"{where}.takes_over holds an unknown cell {c!r}")
-        work = _Fields(
-            f.get("work", dict, {"mode": "twin"}), f"{where}.work", {"mode", "seconds"}, {"mode"}
-        )
-        wmode = work.get("mode", str)
-        if wmode not in ("twin", "simulated"):
-            raise ValueError(f"{where}.work.mode must be twin or simulated, got {wmode!r}")
-        seconds = work.get("seconds", float, 0.5)
-        load = _Fields(f.get("load", dict, {}), f"{where}.load", {"variables", "rate_hz"})
+        interval = s.supervise.interval_ms
+        if interval is None:
+            interval = 250 if s.supervise.mode == "periodic" else 20
         stations.append(
             StationSpec(
-                name,
-                endpoint,
-                cell,
-                int(port_text),
-                dict(variables),
-                dict(signals),
-                mode,
+                s.name,
+                s.endpoint,
+                s.cell,
+                int(ENDPOINT.match(s.endpoint)[1]),
+                dict(s.variables),
+                dict(s.signals),
+                s.supervise.mode,
                 interval,
-                tuple(takes),
-                wmode,
-                float(seconds),
-                load.get("variables", int, 0),
-                load.get("rate_hz", float, 0.0),
+                tuple(s.takes_over),
+                s.work.mode,
+                float(s.work.seconds),
+                s.load.variables,
+                float(s.load.rate_hz),
             )
         )
     names = [s.name for s in stations]
@@ -235,66 +238,37 @@ def load_plant(path: str | Path) -> Plant:
     if len({s.port for s in stations}) != len(stations):
         raise ValueError("stations: two stations share an endpoint port")
     rules = []
-    from iiir.line.rules import compile_condition
-
-    for k, r in enumerate(top.get("rules", list, []) or []):
-        f = _Fields(r, f"rules[{k}]", {"when", "do", "name"}, {"when", "do"})
-        when = f.get("when", str)
+    for k, r in enumerate(f.rules):
         try:
-            compile_condition(when, names)
+            compile_condition(r.when, names)
         except ValueError as exc:
             raise ValueError(f"rules[{k}].when: {exc}") from None
-        do = f.get("do", list)
-        for j, a in enumerate(do):
-            af = _Fields(
-                a, f"rules[{k}].do[{j}]", {"action", "station", "program", "args"}, {"action"}
-            )
-            if af.get("action", str) not in ACTIONS:
-                raise ValueError(f"rules[{k}].do[{j}].action must be one of {', '.join(ACTIONS)}")
-            target = af.get("station", str, "self")
-            if target not in ("self", *names):
-                raise ValueError(f"rules[{k}].do[{j}].station names no station: {target!r}")
-        rules.append(Rule(when, tuple(do), f.get("name", str, f"rule {k + 1}")))
-    batch = _Fields(top.get("batch", dict), "batch", {"parts", "route"}, {"parts", "route"})
-    parts = batch.get("parts", int)
-    if not 1 <= parts <= 100000:
-        raise ValueError(f"batch.parts must be 1 to 100000, got {parts}")
-    route = tuple(batch.get("route", list))
-    if not route or any(c not in CELLS for c in route):
-        raise ValueError(f"batch.route must list cells ({', '.join(CELLS)}), got {list(route)}")
+        for j, a in enumerate(r.do):
+            if a.station not in ("self", *names):
+                raise ValueError(f"rules[{k}].do[{j}].station names no station: {a.station!r}")
+        do = tuple(a.model_dump(exclude_unset=True) for a in r.do)
+        rules.append(Rule(r.when, do, r.name or f"rule {k + 1}"))
+    route = tuple(f.batch.route)
     for c in route:
         if not any(s.can_run(c) for s in stations):
             raise ValueError(f"batch.route: no station runs the {c} cell")
-    sec = _Fields(top.get("security", dict), "security", {"policy", "users", "secrets"}, {"users"})
-    policy = sec.get("policy", str, POLICIES[0])
-    if policy not in POLICIES:
-        raise ValueError(f"security.policy must be one of {', '.join(POLICIES)}, got {policy!r}")
-    users = sec.get("users", dict)
-    for u, role in users.items():
-        if role not in ROLES or not str(u).isidentifier():
-            raise ValueError(
-                f"security.users.{u} must be an identifier with role {' or '.join(ROLES)}"
-            )
+    users = dict(f.security.users)
     if list(users.values()).count("supervisor") != 1:
         raise ValueError("security.users must name exactly one supervisor")
-    secrets_dir = Path(sec.get("secrets", str, ".secrets"))
+    secrets_dir = Path(f.security.secrets)
     if not secrets_dir.is_absolute():
         secrets_dir = p.parent / secrets_dir
-    sv = _Fields(top.get("supervisor", dict, {}), "supervisor", {"keepalive_ms", "stall_s"})
-    keepalive = sv.get("keepalive_ms", int, 250)
-    if not 50 <= keepalive <= 10000:
-        raise ValueError(f"supervisor.keepalive_ms must be 50 to 10000, got {keepalive}")
     return Plant(
         p,
         tuple(stations),
         tuple(rules),
-        parts,
+        f.batch.parts,
         route,
-        policy,
-        dict(users),
+        f.security.policy,
+        users,
         secrets_dir,
-        keepalive,
-        sv.get("stall_s", float, 2.0),
+        f.supervisor.keepalive_ms,
+        float(f.supervisor.stall_s),
     )
 
 

@@ -26,16 +26,17 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import open3d as o3d
+from pydantic import model_validator
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from iiir.config import DATASETS_DIR
 from iiir.frames import check_points, check_unit_vector, make_transform
-from iiir.io import read_json
+from iiir.io import FileModel, Positive, Vec3, read_json, validated
 
 PARTS_DIR = DATASETS_DIR / "parts"
 MESH_EXTENSIONS = (".ply", ".stl", ".obj", ".off")
@@ -281,14 +282,51 @@ def read_mesh(path: str | Path, what: str = "mesh") -> tuple[np.ndarray, np.ndar
     return V.copy(), F.copy()
 
 
-def _spec_vector(spec: dict, key: str, name: str) -> np.ndarray:
-    try:
-        v = np.asarray(spec[key], dtype=float).reshape(3)
-    except (KeyError, TypeError, ValueError):
-        raise ValueError(f"part {name}: target.{key} must be three numbers") from None
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"part {name}: target.{key} is not finite")
-    return v
+class TargetSpec(FileModel):
+    """The inspection target: P_t and n_t in the model frame (mm), the stand-off d (mm), and
+    optionally the direction the camera's image X should take."""
+
+    point_mm: Vec3
+    normal: Vec3
+    standoff_mm: Positive
+    image_x_axis: Vec3 | None = None
+
+
+class PlacementSpec(FileModel):
+    """How the part lies on the belt: as modelled, or on any stable face; its yaw range."""
+
+    rest: Literal["model", "auto"] = "model"
+    yaw_deg: tuple[float, float] = (-180.0, 180.0)
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.yaw_deg[0] > self.yaw_deg[1]:
+            raise ValueError("yaw_deg must be [lo, hi] with lo <= hi")
+        return self
+
+
+class MarkSpec(FileModel):
+    """A printed circular mark on a flat face, the inspection's measurand (mm, model frame)."""
+
+    shape: Literal["circle"]
+    area_mm2: Positive
+    radius_mm: Positive
+    center_mm: Vec3
+    normal: Vec3
+    u_axis: Vec3
+    v_axis: Vec3
+    face_size_mm: tuple[Positive, Positive]
+
+
+class PartSpec(FileModel):
+    """``part.json``: the mesh (relative to the file) and the inspection spec."""
+
+    name: str | None = None
+    description: str = ""
+    mesh: str
+    target: TargetSpec
+    placement: PlacementSpec = PlacementSpec()
+    mark: MarkSpec | None = None
 
 
 def load_part(name_or_path: str | Path, folder: Path | None = None) -> Part:
@@ -308,20 +346,15 @@ def load_part(name_or_path: str | Path, folder: Path | None = None) -> Part:
         if not spec_path.is_file():
             known = ", ".join(list_parts(folder)) or "none"
             raise ValueError(f"unknown part {name_or_path!r}; the library has: {known}")
-    spec = read_json(spec_path, "part spec")
-    name = str(spec.get("name") or spec_path.parent.name)
-    if "mesh" not in spec or "target" not in spec:
-        raise ValueError(f"part spec {spec_path} needs 'mesh' and 'target'")
-    mesh_path = spec_path.parent / spec["mesh"]
+    raw = read_json(spec_path, "part spec")
+    spec: PartSpec = validated(PartSpec, raw, f"part spec {spec_path}")
+    name = spec.name or spec_path.parent.name
+    mesh_path = spec_path.parent / spec.mesh
     V, F = read_mesh(mesh_path, f"part {name} mesh")
-    target = spec["target"]
-    point = _spec_vector(target, "point_mm", name)
-    normal = _spec_vector(target, "normal", name)
+    point = np.array(spec.target.point_mm)
+    normal = np.array(spec.target.normal)
     check_unit_vector(normal, f"part {name} target normal", tol=1e-3)
     normal = normal / np.linalg.norm(normal)
-    standoff = float(target.get("standoff_mm", np.nan))
-    if not np.isfinite(standoff) or standoff <= 0:
-        raise ValueError(f"part {name}: target.standoff_mm must be a positive number")
     scene = raycasting_scene((V, F))
     query = o3d.core.Tensor(np.array([point, point + 1.0 * normal], dtype=np.float32))
     dist = scene.compute_distance(query).numpy()
@@ -333,30 +366,23 @@ def load_part(name_or_path: str | Path, folder: Path | None = None) -> Part:
     if scene.compute_occupancy(query[1:]).numpy()[0] > 0.5:
         raise ValueError(f"part {name}: the target normal points into the part, not outward")
     image_x = None
-    if "image_x_axis" in target:
-        image_x = _spec_vector(target, "image_x_axis", name)
+    if spec.target.image_x_axis is not None:
+        image_x = np.array(spec.target.image_x_axis)
         if np.linalg.norm(np.cross(image_x, normal)) < 1e-6:
             raise ValueError(f"part {name}: target.image_x_axis is parallel to the normal")
-    placement = spec.get("placement", {})
-    rest = placement.get("rest", "model")
-    if rest not in ("model", "auto"):
-        raise ValueError(f"part {name}: placement.rest must be 'model' or 'auto', got {rest!r}")
-    yaw = tuple(float(v) for v in placement.get("yaw_deg", (-180.0, 180.0)))
-    if len(yaw) != 2 or yaw[0] > yaw[1]:
-        raise ValueError(f"part {name}: placement.yaw_deg must be [lo, hi] with lo <= hi")
     part = Part(
         name=name,
-        description=str(spec.get("description", "")),
+        description=spec.description,
         mesh_path=mesh_path,
         vertices=V,
         triangles=F,
         target_in_model=point,
         normal_in_model=normal,
-        standoff_mm=standoff,
-        rest=rest,
-        yaw_range_deg=yaw,  # type: ignore[arg-type]
-        mark=spec.get("mark"),
-        spec=spec,
+        standoff_mm=float(spec.target.standoff_mm),
+        rest=spec.placement.rest,
+        yaw_range_deg=spec.placement.yaw_deg,
+        mark=None if spec.mark is None else spec.mark.model_dump(),
+        spec=raw,
         image_x_in_model=image_x,
     )
     part.stable_poses()  # a part that cannot rest as specified is a bad spec

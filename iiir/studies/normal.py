@@ -24,7 +24,7 @@ NORMAL_HEADER = ["radius (mm)", "LSA RMS (deg)", "weighted RMS (deg)"]
 def normal_by_radius(rows: list[dict], radii: Sequence[float]) -> tuple[list[list], float]:
     """Notebook 03: the RMS angle error per fitting radius of the LSA and weighted plane fits
     (rows under ``NORMAL_HEADER``), and the model normal's RMS error, from
-    :func:`iiir.studies.registration.normal_trials`' rows."""
+    :func:`normal_trials`' rows."""
 
     def err(method, radius=None):
         return rms(
@@ -41,7 +41,7 @@ def normal_robustness(
 ) -> dict[str, dict[str, list[float]]]:
     """Notebook 03: the RMS normal error (20 mm fits, and the carried model normal) as the
     scanner's noise grows (x Table 1) and as outliers are added (percent)."""
-    from iiir.studies.registration import normal_trials, scaled_scanner
+    from iiir.studies.registration import scaled_scanner
 
     seeds = list(seeds)
     out = {}

@@ -48,6 +48,7 @@ from iiir.registration import (
 from iiir.registration.scanstats import estimate_viewpoint, scan_stats
 from iiir.registration.steps import measured, prepare_scan
 from iiir.registration.verify import MIN_LOG_LR, MIN_TWIN_LOG_LR, TWIN_TURN_DEG, ransac_plane
+from iiir.studies.summary import SummaryRow
 from iiir.twin.cell import twin_cell
 from iiir.twin.scanner import ScannerModel, scan_part
 
@@ -464,7 +465,7 @@ def decision_margins(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def registration_records(
     summary: list[dict], rows: list[dict], noise_rows: list[dict] | None = None
-) -> list[dict[str, Any]]:
+) -> list[SummaryRow]:
     """Notebook 02's rows for SUMMARY.md, from :func:`summarise` of the labelled study (and,
     beside the twin's row, the reference's rows of :func:`noise_study`)."""
 
@@ -594,7 +595,7 @@ def registration_records(
             "came back ok and wrong at 12.0 to 15.1",
         }
     )
-    return rec
+    return [SummaryRow.from_dict(r) for r in rec]
 
 
 def scaled_scanner(noise_scale: float = 1.0, outlier_fraction: float | None = None) -> ScannerModel:
