@@ -33,8 +33,25 @@ def test_notebooks_record_their_numbers_under_their_own_name(path):
     """SUMMARY.md links each section to the notebook named in its record."""
     cells = json.loads(path.read_text())["cells"]
     code = "".join("".join(c["source"]) for c in cells if c["cell_type"] == "code")
-    names = re.findall(r"report\.record\(\s*\"([^\"]+)\"", code)
+    names = re.findall(r"(?<![\w.])record\(\s*\"([^\"]+)\"", code)
     assert names == [path.stem], f"{path.name} records {names}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebooks_import_the_studies_and_figures_only(path):
+    """A notebook is prose and calls: it reaches iiir through the studies and the figures
+    (and the shared config and paper), never a method package or the twin directly."""
+    import ast
+
+    cells = json.loads(path.read_text())["cells"]
+    code = "\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "code")
+    allowed = ("iiir.studies", "iiir.figures", "iiir.config", "iiir.paper")
+    for node in ast.walk(ast.parse(code)):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("iiir"):
+            names = [f"{node.module}.{a.name}" for a in node.names]
+            assert all(n.startswith(allowed) for n in names), f"{path.name}: {names}"
+        elif isinstance(node, ast.Import):
+            assert not any(a.name.startswith("iiir") for a in node.names), path.name
 
 
 def _checksums():
@@ -106,7 +123,7 @@ def test_every_committed_figure_is_one_a_notebook_writes():
     """figures/ holds what the notebooks write and nothing older: each file's name, less its
     suffix, is named in a notebook or in the package (a literal, or an f-string's fixed
     start), or is a notebook's record, or SUMMARY.md."""
-    sources = [*NOTEBOOKS, *sorted((REPO_ROOT / "iiir").glob("*.py"))]
+    sources = [*NOTEBOOKS, *sorted((REPO_ROOT / "iiir").rglob("*.py"))]
     code = "\n".join(p.read_text() for p in sources)
     names = set(re.findall(r'"(\d\d_[a-z0-9_]+)', code))
     starts = set(re.findall(r'f\\?"(\d\d_[a-z0-9_]+)\{', code))  # escaped in a notebook's JSON

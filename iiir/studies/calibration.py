@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from iiir import paper
+from iiir.frames import apply_transform as apply_transform
+from iiir.inspect.calibration import METHODS as METHODS
+from iiir.inspect.calibration import calibrate as calibrate
+from iiir.inspect.calibration import read_pairs as read_pairs
+from iiir.inspect.calibration import residuals as residuals
 from iiir.studies.summary import rms, summary_row
+from iiir.twin.calibration import CalibrationTwin as CalibrationTwin
+from iiir.twin.calibration import error_study as error_study
+from iiir.twin.calibration import residual_statistics_spread as residual_statistics_spread
 
 
 def table1_rows(residuals_mm: dict) -> list[list]:

@@ -13,6 +13,8 @@ from iiir.inspect.measure import area_mm2, measure_mark, pooled_table2
 from iiir.inspect.run import InspectionRun
 from iiir.parallel import map_tasks
 from iiir.parts.library import Part
+from iiir.parts.library import load_part as load_part
+from iiir.studies.summary import summary_row
 from iiir.twin.camera import CameraModel, Lighting, PlateFace, model2camera, render
 from iiir.twin.inspection import run_inspection
 from iiir.twin.motion import ERROR_SOURCES, ErrorModel
@@ -226,3 +228,39 @@ TABLE2_ROWS = {
     "area_error_mm2": ("Error of area of circular mark", "mm^2"),
     "area_error_percent": ("Error of area (%)", "%"),
 }
+
+
+def inspection_records(rows: list[list], per: dict[str, np.ndarray], runs: int) -> list:
+    """Notebook 05's rows of SUMMARY.md: Table 2 side by side (:func:`table2_side_by_side`'s
+    rows) and the improved servo's identified loop delay (:func:`per_run`)."""
+    fitted = "the belt's speed fluctuation was fitted to the paper method's average"
+    pooled = (
+        f"pooled over {runs} runs; belt disturbances on; both methods register with the belt "
+        "prior; "
+    )
+    rec = [
+        summary_row(
+            f"Table 2: {r[0]}",
+            "fitted" if r[0].startswith("Absolute relative speed") else "measured",
+            r[1],
+            r[2],
+            r[3],
+            r[4],
+            (pooled if r[0].endswith("average") else "")
+            + (fitted if r[0].startswith("Absolute relative speed") else ""),
+        )
+        for r in rows
+    ]
+    imp = per["improved"]
+    rec.append(
+        summary_row(
+            "loop delay identified / true (improved servo, mean over runs)",
+            "measured",
+            "s",
+            None,
+            None,
+            f"{imp[:, 3].mean():.4f} / {imp[:, 4].mean():.4f}",
+            "identified from a known excitation in each run's own frames",
+        )
+    )
+    return rec

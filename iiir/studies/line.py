@@ -6,6 +6,9 @@ import time
 from pathlib import Path
 
 from iiir.line.control import kill, start_stations, start_supervisor, stop
+from iiir.line.control import local_copy as local_copy
+from iiir.line.plant import load_plant as load_plant
+from iiir.line.statusdb import query as query
 from iiir.line.statusdb import read_status
 from iiir.studies.summary import summary_row
 

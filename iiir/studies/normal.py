@@ -8,12 +8,17 @@ from typing import Any
 import numpy as np
 
 from iiir import paper
+from iiir.frames import angles_from_normal as angles_from_normal
+from iiir.inspect.targeting import fit_normal_lsa as fit_normal_lsa
 from iiir.parallel import map_tasks
 from iiir.parts.library import Part
+from iiir.parts.library import load_part as load_part
 from iiir.registration import (
     Model,
     register,
 )
+from iiir.registration import carry_normal as carry_normal
+from iiir.registration import carry_target as carry_target
 from iiir.studies.summary import rms, summary_row
 from iiir.twin.cell import twin_cell
 from iiir.twin.scanner import ScannerModel, scan_part

@@ -37,6 +37,7 @@ from scipy.spatial.transform import Rotation
 from iiir.frames import apply_transform, make_transform
 from iiir.parallel import map_tasks
 from iiir.parts.library import Part, load_part
+from iiir.parts.library import list_parts as list_parts
 from iiir.registration import (
     Model,
     model_symmetries,
@@ -45,6 +46,7 @@ from iiir.registration import (
     quiet_open3d,
     register,
 )
+from iiir.registration import carry_target as carry_target
 from iiir.registration.scanstats import estimate_viewpoint, scan_stats
 from iiir.registration.steps import measured, prepare_scan
 from iiir.registration.verify import MIN_LOG_LR, MIN_TWIN_LOG_LR, TWIN_TURN_DEG, ransac_plane

@@ -9,7 +9,11 @@ import numpy as np
 
 from iiir import paper
 from iiir.inspect.timing import reachable_interval
+from iiir.kinematics.robot import Robot as Robot
+from iiir.kinematics.sensitivity import joint_offset_position_error as joint_offset_position_error
+from iiir.kinematics.sensitivity import link_offset_position_error as link_offset_position_error
 from iiir.parts.library import Part
+from iiir.parts.library import load_part as load_part
 from iiir.studies.inspection import resting_on_the_belt
 from iiir.studies.summary import rms, summary_row
 from iiir.studies.window import follow_path
@@ -127,3 +131,13 @@ def robot_records(x_min: float, x_max: float, ik, e_joint: np.ndarray) -> list[d
             "",
         ),
     ]
+
+
+ENCODER_HEADER = ["counts/rev", "position RMS (mm)", "relative speed RMS (mm/s)"]
+
+
+def encoder_rows(study: dict[str, Any]) -> list[list]:
+    """:func:`encoder_lag_study`'s encoder rows: per resolution, the camera's position and
+    relative speed RMS."""
+    keys = ("counts", "encoder_position_rms_mm", "encoder_speed_rms_mm_s")
+    return [list(r) for r in zip(*(study[k] for k in keys), strict=True)]

@@ -22,6 +22,8 @@ from iiir.signatures import blobs as sig_blobs
 from iiir.signatures import improved as sig_improved
 from iiir.signatures import model as sig_model
 from iiir.signatures import paper as sig_paper
+from iiir.signatures.blobs import blob_from_image as blob_from_image
+from iiir.signatures.model import train as train
 
 METHODS = ("paper", "improved", "correlation only", "matchShapes")
 

@@ -10,9 +10,17 @@ from typing import Any
 import numpy as np
 
 from iiir import paper
+from iiir.inspect.calibration import calibrate as calibrate
+from iiir.inspect.calibration import read_pairs as read_pairs
+from iiir.inspect.plan import PlanSettings as PlanSettings
+from iiir.inspect.plan import plan_inspection as plan_inspection
+from iiir.kinematics.robot import Robot as Robot
 from iiir.parallel import map_tasks
 from iiir.parts.library import Part
+from iiir.parts.library import load_part as load_part
 from iiir.studies.summary import summary_row
+from iiir.twin.cell import twin_cell as twin_cell
+from iiir.twin.scanner import scan_part as scan_part
 
 #: The columns of :func:`window_trials`' rows.
 WINDOW_COLUMNS = (
