@@ -41,7 +41,7 @@ from iiir.frames import normal_from_angles
 from iiir.inspect.targeting import camera_pose
 from iiir.inspect.timing import robot_window
 from iiir.kinematics import ik
-from iiir.kinematics.ik import pose_errors, torch_threads
+from iiir.kinematics.ik import pose_residuals, torch_threads
 from iiir.kinematics.robot import ROBOTS_DIR, Robot
 
 #: Where each arm follows the plate: the target's start (mm, in R).
@@ -152,7 +152,7 @@ def measure(name: str, repeats: int) -> dict:
     steps = np.abs(np.diff(res.joints, axis=0)).max()
 
     def line(label, med, ok, q):
-        pos, rot = pose_errors(robot.fk(q), flange)
+        pos, rot = pose_residuals(robot.fk(q), flange)
         return (
             f"  {label:<24} median {med * 1e3:8.1f} ms ({med / n * 1e6:6.1f} us/pose), "
             f"success {ok.mean():6.1%}, worst {pos[ok].max():.2e} mm {rot[ok].max():.2e} rad"

@@ -134,9 +134,7 @@ def measure(scans, models, seed=0):
                 T = refiners[key].run(name, scan, T0, view)
                 seconds = time.perf_counter() - t
                 e = pose_errors(T, ls.truth, model, ls.target)
-                rows.append(
-                    (f"{ls.source}, {group}", name, seconds, e["rotation_deg"], e["target_mm"])
-                )
+                rows.append((f"{ls.source}, {group}", name, seconds, e.rotation_deg, e.target_mm))
     return rows
 
 

@@ -89,7 +89,7 @@ def grading_alone(scans, models) -> list[float]:
 
 
 def right(e):
-    return e["rotation_deg"] < ev.RIGHT_DEG and e["translation_mm"] < ev.RIGHT_MM
+    return e.rotation_deg < ev.RIGHT_DEG and e.translation_mm < ev.RIGHT_MM
 
 
 def report(rows, label):

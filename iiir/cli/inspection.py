@@ -270,6 +270,11 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub) -> None:
+    from iiir.inspect.calibration import METHODS as FIT_METHODS
+    from iiir.inspect.plan import NORMALS
+    from iiir.inspect.run import METHODS as INSPECTION_METHODS
+    from iiir.registration import METHODS as REGISTRATION_METHODS
+
     p = sub.add_parser(
         "calibrate",
         help="fit scanner2robot from calibration pairs (Section 2, Eqs. (1)-(5))",
@@ -280,7 +285,7 @@ def add_commands(sub) -> None:
     p.add_argument("pairs", metavar="PAIRS.csv", help="calibration pairs (mm)")
     p.add_argument(
         "--method",
-        choices=("lsa", "rigid", "weighted"),
+        choices=FIT_METHODS,
         default="lsa",
         help="lsa: the paper's affine least squares (default); rigid: Kabsch; "
         "weighted: rigid, weighted by the scanner's per-axis noise",
@@ -409,14 +414,14 @@ def add_commands(sub) -> None:
     p.add_argument("--dt", type=float, metavar="S", help="step between poses (s, default 0.1)")
     p.add_argument(
         "--normal",
-        choices=("lsa", "weighted", "model"),
+        choices=NORMALS,
         default="lsa",
         help="the normal: the paper's LSA plane fit (default), noise-weighted, or "
         "the model's carried by the registration",
     )
     p.add_argument(
         "--method",
-        choices=("general", "prior", "fast", "paper"),
+        choices=tuple(REGISTRATION_METHODS),
         help="the registration method (default: prior with the cell's belt, else general)",
     )
     p.add_argument("--seed", type=int, default=0, help="seeds the registration")
@@ -437,7 +442,7 @@ def add_commands(sub) -> None:
     )
     p.add_argument("--part", default="plate", help="a part with a printed mark (default plate)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--method", choices=("paper", "improved"), default="paper")
+    p.add_argument("--method", choices=INSPECTION_METHODS, default="paper")
     p.add_argument("--images", type=int, help="stop after this many images")
     p.add_argument(
         "--lighting",

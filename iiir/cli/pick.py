@@ -75,6 +75,8 @@ def _cmd_pick(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub) -> None:
+    from iiir.pick import kwon, planar
+
     p = sub.add_parser(
         "grid-calibrate",
         help="fit an image-to-plane map from pixel/plane pairs (Kwon et al.)",
@@ -85,9 +87,7 @@ def add_commands(sub) -> None:
         "(mean, worst); with --check, check_mm on pairs that were not fitted.",
     )
     p.add_argument("pairs", metavar="PAIRS.csv")
-    p.add_argument(
-        "--method", choices=("grid", "affine", "homography", "camera"), default="homography"
-    )
+    p.add_argument("--method", choices=planar.METHODS, default="homography")
     p.add_argument("--image-size", metavar="W,H", help="the image's size (px)")
     p.add_argument("--focal-px", type=float, help="camera: hold the lens's focal length (px)")
     p.add_argument("--check", metavar="HELDOUT.csv", help="pairs to check the map on")
@@ -103,7 +103,7 @@ def add_commands(sub) -> None:
     )
     p.add_argument("--speed", type=float, default=30.0, help="belt speed (mm/s; default 30)")
     p.add_argument("--trials", type=int, default=35)
-    p.add_argument("--method", choices=("paper", "improved"), default="paper")
+    p.add_argument("--method", choices=tuple(kwon.PIPELINES), default="paper")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", metavar="DIR")
     p.set_defaults(func=_cmd_pick)

@@ -78,6 +78,8 @@ def _cmd_register(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub) -> None:
+    from iiir.registration import METHODS
+
     p = sub.add_parser(
         "register",
         help="find the part's pose in a scan (Section 3, Eq. (7))",
@@ -97,7 +99,7 @@ def add_commands(sub) -> None:
     )
     p.add_argument(
         "--method",
-        choices=("general", "prior", "fast", "paper"),
+        choices=tuple(METHODS),
         help="general: view search, any scanner (default without a belt); prior: belt prior "
         "(default with the cell's belt); fast: FPFH + FGR; paper: FPFH + RANSAC + ICP",
     )

@@ -62,6 +62,8 @@ def _cmd_signature_recognize(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub) -> None:
+    from iiir.signatures.model import RECOGNIZERS
+
     p = sub.add_parser(
         "signature",
         help="train and recognize parts by shape signatures (Borangiu et al., section 6)",
@@ -93,7 +95,7 @@ def add_commands(sub) -> None:
     )
     q.add_argument("model", metavar="MODEL.json")
     q.add_argument("images", metavar="IMAGE", nargs="+")
-    q.add_argument("--method", choices=("paper", "improved"), default="improved")
+    q.add_argument("--method", choices=RECOGNIZERS, default="improved")
     q.add_argument(
         "--tolerance", type=float, help="paper: ruler tolerance, a share of the trained value"
     )

@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -38,7 +38,8 @@ from iiir.frames import (
 from iiir.io import read_json, read_numeric_csv, write_json, write_numeric_csv
 
 PAIR_COLUMNS = ("robot_x", "robot_y", "robot_z", "scanner_x", "scanner_y", "scanner_z")
-METHODS = ("lsa", "rigid", "weighted")
+FitMethod = Literal["lsa", "rigid", "weighted"]
+METHODS: tuple[str, ...] = get_args(FitMethod)
 #: Minimum number of pairs each method needs.
 MIN_PAIRS = {"lsa": 4, "rigid": 3, "weighted": 4}
 #: Relative singular-value threshold below which the points are called degenerate.

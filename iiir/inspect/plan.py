@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -27,7 +27,8 @@ from iiir.registration import Model, RegistrationResult, register
 PLAN_DT_S = 0.1
 
 
-NORMALS = ("lsa", "weighted", "model")
+Normal = Literal["lsa", "weighted", "model"]
+NORMALS: tuple[str, ...] = get_args(Normal)
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ class PlanSettings:
     without either only the robot's own window is computed.
     """
 
-    normal: str = "lsa"
+    normal: Normal = "lsa"
     registration_method: str | None = None  # default: prior with a belt, else general
     x_range_mm: tuple[float, float] | None = None
     dt_s: float = PLAN_DT_S

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import cv2
 import numpy as np
@@ -46,22 +46,28 @@ from iiir.kinematics.robot import Robot
 LEAD_S = IDENTIFICATION_S + 0.2
 
 
+Method = Literal["paper", "improved"]
+METHODS: tuple[str, ...] = get_args(Method)
+
+
 @dataclass(frozen=True)
 class MethodChoice:
     """Which method each stage uses: the paper's or the improved one."""
 
-    calibration: str  # "lsa" | "weighted"
-    normal: str  # "lsa" | "model"
-    measurement: str  # "paper" | "improved"
+    calibration: Literal["lsa", "weighted"]
+    normal: Literal["lsa", "model"]
+    measurement: Literal["paper", "improved"]
     feedback: bool  # hold the mark still with the 60 Hz visual servo
 
     @classmethod
-    def of(cls, method: str) -> MethodChoice:
-        if method == "paper":
-            return cls("lsa", "lsa", "paper", False)
-        if method == "improved":
-            return cls("weighted", "model", "improved", True)
-        raise ValueError(f"method must be 'paper' or 'improved', got {method!r}")
+    def of(cls, method: Method) -> MethodChoice:
+        choices = {
+            "paper": cls("lsa", "lsa", "paper", False),
+            "improved": cls("weighted", "model", "improved", True),
+        }
+        if method not in choices:
+            raise ValueError(f"method must be 'paper' or 'improved', got {method!r}")
+        return choices[method]
 
 
 #: An inspection's status: ``ok``, or the plan's reason why none was possible.

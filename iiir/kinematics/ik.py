@@ -98,7 +98,7 @@ def check_poses(poses, name: str = "poses") -> np.ndarray:
     return P
 
 
-def pose_errors(actual: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pose_residuals(actual: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position (mm) and orientation (rad) errors between (N, 4, 4) pose stacks."""
     pos = np.linalg.norm(actual[:, :3, 3] - target[:, :3, 3], axis=1)
     R = np.einsum("nji,njk->nik", target[:, :3, :3], actual[:, :3, :3])
@@ -172,7 +172,7 @@ def _wrap(robot, q: np.ndarray, reference: np.ndarray) -> np.ndarray:
 
 def _result(robot, q: np.ndarray, targets: np.ndarray) -> IKResult:
     actual = robot.fk(q)
-    pos, rot = pose_errors(actual, targets)
+    pos, rot = pose_residuals(actual, targets)
     inside = robot.within_limits(q)
     ok = (pos <= POSITION_TOL_MM) & (rot <= ORIENTATION_TOL_RAD) & inside
     return IKResult(q, ok, pos, rot, inside)

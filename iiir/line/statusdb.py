@@ -14,7 +14,7 @@ import json
 import sqlite3
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS stations (
@@ -33,7 +33,8 @@ CREATE TABLE IF NOT EXISTS parts (
     station TEXT, attempt INTEGER NOT NULL DEFAULT 0, completions INTEGER NOT NULL DEFAULT 0,
     updated REAL);
 """
-PART_STATES = ("queued", "assigned", "done", "lost")
+PartState = Literal["queued", "assigned", "done", "lost"]
+PART_STATES: tuple[str, ...] = get_args(PartState)
 
 
 class StatusDB:

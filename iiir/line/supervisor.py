@@ -26,7 +26,7 @@ import json
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 from asyncua import Client, ua
 from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
@@ -36,7 +36,8 @@ from iiir.line.rules import compile_condition, evaluate
 from iiir.line.station import NAMESPACE, quiet_asyncua
 from iiir.line.statusdb import StatusDB
 
-STATES = ("idle", "busy", "fault", "detached")
+StationState = Literal["idle", "busy", "fault", "detached"]
+STATES: tuple[str, ...] = get_args(StationState)
 MISSES = 2  # keepalive reads in a row that fail before a station counts as lost
 
 

@@ -211,7 +211,7 @@ def _may_hold(
     :func:`stable_poses`' test: the centre of mass, projected along the face's normal, lies
     inside the triangle by less than the margin (each edge's distance, all facets at once:
     a curved hull, the real bunny's, has thousands of facets, and one by one they took
-    0.17 s; one-off). A facet that comes within a hair of passing is kept for the test
+    0.17 s). A facet that comes within a hair of passing is kept for the test
     itself, so the faces that pass are the same ones."""
     items = list(faces.items())
     single = [k for k, (_, idx) in enumerate(items) if len(idx) == 3]

@@ -144,7 +144,7 @@ def match_lattice(pixels: np.ndarray, robot_xy: np.ndarray, axes) -> np.ndarray:
 
 
 @dataclass
-class Calibration:
+class PickCalibration:
     """What a pipeline learned when the cell was taught."""
 
     top: planar.PlanarMap
@@ -163,7 +163,7 @@ TEACHING: dict[str, tuple[TeachItem, ...]] = {
 }
 
 
-def teach_paper(cell: PickCell, teaching: Teaching) -> Calibration:
+def teach_paper(cell: PickCell, teaching: Teaching) -> PickCalibration:
     img, robot = teaching.sheet_image, teaching.sheet_readings_mm
     pixels = match_lattice(circle_centres(img, len(robot), "paper"), robot, cell.top_axes)
     top = planar.fit_planar("grid", pixels, robot, image_size=cell.image_size)
@@ -171,7 +171,7 @@ def teach_paper(cell: PickCell, teaching: Teaching) -> Calibration:
     mask = _largest(part_mask(teaching.side_gauge_image))
     rows = np.flatnonzero(mask.any(axis=1))
     scale = gauge_h / float(rows[-1] - rows[0])
-    return Calibration(top, None, scale, float(rows[-1]))
+    return PickCalibration(top, None, scale, float(rows[-1]))
 
 
 def sheet_in_robot(design: np.ndarray, robot: np.ndarray) -> np.ndarray:
@@ -184,7 +184,7 @@ def sheet_in_robot(design: np.ndarray, robot: np.ndarray) -> np.ndarray:
     return design @ R.T + (robot.mean(axis=0) - design.mean(axis=0) @ R.T)
 
 
-def teach_improved(cell: PickCell, teaching: Teaching, smooth: bool = True) -> Calibration:
+def teach_improved(cell: PickCell, teaching: Teaching, smooth: bool = True) -> PickCalibration:
     img, readings = teaching.sheet_image, teaching.sheet_readings_mm
     robot = sheet_in_robot(cell.sheet_design_mm, readings)
     pixels = match_lattice(circle_centres(img, len(robot), "moments"), robot, cell.top_axes)
@@ -209,13 +209,13 @@ def teach_improved(cell: PickCell, teaching: Teaching, smooth: bool = True) -> C
     if not ok:
         raise ValueError("the side camera's pose cannot be found from the taught cup positions")
     Rs = cv2.Rodrigues(rvec)[0]
-    return Calibration(top, centre, side_R=Rs, side_C=-Rs.T @ tvec.ravel(), side_K=(f, cx, cy))
+    return PickCalibration(top, centre, side_R=Rs, side_C=-Rs.T @ tvec.ravel(), side_K=(f, cx, cy))
 
 
 # --------------------------------------------------------------------------- measuring
 
 
-def measure_paper(cal: Calibration, frame, belt_z: float) -> tuple[np.ndarray, float]:
+def measure_paper(cal: PickCalibration, frame, belt_z: float) -> tuple[np.ndarray, float]:
     """(x, y) mm and the height (mm) of the part in one frame, the paper's way."""
     mask = _largest(part_mask(frame.top))
     xy = cal.top.apply(paper_centre(mask)[None])[0]
@@ -232,7 +232,7 @@ def _top_face(img: np.ndarray) -> np.ndarray:
     return _largest(((img > t) & blob).astype(np.uint8) * 255)
 
 
-def measure_improved(cal: Calibration, frame, belt_z: float, height_guess: float = 30.0):
+def measure_improved(cal: PickCalibration, frame, belt_z: float, height_guess: float = 30.0):
     """(x, y) mm of the top face's centre at its own height, and that height (mm)."""
     face = _top_face(frame.top)
     m = cv2.moments(face, binaryImage=True)
@@ -264,7 +264,7 @@ def measure_improved(cal: Calibration, frame, belt_z: float, height_guess: float
     return xy, h
 
 
-def _at_height(cal: Calibration, belt_xy: np.ndarray, z: float, belt_z: float) -> np.ndarray:
+def _at_height(cal: PickCalibration, belt_xy: np.ndarray, z: float, belt_z: float) -> np.ndarray:
     """Points mapped on the belt's plane, moved along the top camera's rays to the height z."""
     C = cal.camera_centre
     return C[:2] + (np.asarray(belt_xy) - C[:2]) * (C[2] - z) / (C[2] - belt_z)
@@ -305,7 +305,7 @@ class PickPlan:
 class PaperPick:
     """The paper's pipeline for one part (see the module): frames in, one command out."""
 
-    def __init__(self, cell: PickCell, cal: Calibration):
+    def __init__(self, cell: PickCell, cal: PickCalibration):
         self.cell, self.cal = cell, cal
         self._t0 = time.perf_counter()
         self._last: tuple[float, np.ndarray] | None = None
@@ -342,7 +342,7 @@ class PaperPick:
 class ImprovedPick:
     """The improved pipeline for one part (see the module): frames in, one command out."""
 
-    def __init__(self, cell: PickCell, cal: Calibration):
+    def __init__(self, cell: PickCell, cal: PickCalibration):
         self.cell, self.cal = cell, cal
         self._t0 = time.perf_counter()
         self._stamps: list[float] = []

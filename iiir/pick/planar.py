@@ -25,12 +25,13 @@ points that do not span the plane (collinear), NaN, pixels outside the image.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 import cv2
 import numpy as np
 
-METHODS = ("grid", "affine", "homography", "camera")
+MapMethod = Literal["grid", "affine", "homography", "camera"]
+METHODS: tuple[str, ...] = get_args(MapMethod)
 #: Fewest pairs each method can be fitted from.
 MIN_PAIRS = {"grid": 4, "affine": 3, "homography": 4, "camera": 4}
 #: The camera method's residual correction: the Gaussian process's noise over signal variance.

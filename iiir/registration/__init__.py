@@ -27,7 +27,7 @@ from iiir.registration.grade import rests_on_belt
 from iiir.registration.methods import METHODS, default_method, register
 from iiir.registration.model import CLOUD_EXTENSIONS, Model, load_model
 from iiir.registration.native import quiet_open3d
-from iiir.registration.pose import carry_normal, carry_target, pose_errors
+from iiir.registration.pose import PoseErrors, carry_normal, carry_target, pose_errors
 from iiir.registration.result import STATUSES, RegistrationResult
 from iiir.registration.scan import Scan, read_scan, write_scan
 from iiir.registration.scanstats import ScanStats, estimate_viewpoint, scan_stats
@@ -68,6 +68,7 @@ __all__ = [
     "pose_distance",
     "pose_errors",
     "pose_std",
+    "PoseErrors",
     "PoseStd",
     "preprocess",
     "principal_turns",

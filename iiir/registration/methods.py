@@ -251,7 +251,7 @@ def register(
             # lies on its scanner's pixel grid, seen from the scanner's centre. Not where only
             # the lattice's rays miss the origin (a low-noise scan): a wrong model registered
             # again from a grid centre 0.1 deg off the camera's came back ok (the panel's
-            # depth scan as the plate; one-off), where the camera's own centre gives it
+            # depth scan as the plate), where the camera's own centre gives it
             # ambiguous
             found = grid_viewpoint(clean)
             if found is not None:

@@ -28,7 +28,7 @@ CLOUD_EXTENSIONS = (".pcd", ".xyz", ".xyzn", ".pts")
 #: the centre of mass projects inside it by this share of the model's size (the bounding box's
 #: diagonal), 1.0 mm of the 249 mm bunny, where a part's margin is its 1 mm
 #: (``STABILITY_MARGIN_MM``). With 1 mm whatever the units, a model in metres had no stable
-#: faces, and its scan's table was not found (one-off: the plate, box, notched block and
+#: faces, and its scan's table was not found (the plate, box, notched block and
 #: bracket on a table, all ok in millimetres, failed in metres).
 STABILITY_MARGIN_SHARE = 0.004
 
@@ -191,7 +191,7 @@ def outward_triangles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     orientable) and outward (the enclosed volume positive): CAD exports often mix windings or
     turn a whole part inside out, and the face normals decide what a viewer sees. A mesh
     already wound alike (:func:`wound_alike`) is left as it is: Open3D's orientation would
-    change nothing (and took 1.5 s on a CAD export of 140,000 triangles; one-off)."""
+    change nothing (and took 1.5 s on a CAD export of 140,000 triangles)."""
     if not wound_alike(F):
         mesh = o3d.geometry.TriangleMesh(
             o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F)
@@ -223,7 +223,7 @@ def voxel_indices(points: np.ndarray, voxel: float) -> np.ndarray:
 def scan_tree(points: np.ndarray, built: cKDTree | None = None) -> cKDTree:
     """A k-d tree over a scan's points, built for a few thousand queries: unbalanced and with
     its nodes left loose, which finds the same nearest neighbours and took half the time to
-    build on the real bunny's 40,000 points (5.9 against 10.5 ms; one-off). ``built``, a tree
+    build on the real bunny's 40,000 points (5.9 against 10.5 ms). ``built``, a tree
     already built over these very points (not over another array, or a copy), is returned
     as it is."""
     if built is not None and built.data is points:

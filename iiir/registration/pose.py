@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -21,13 +23,34 @@ def carry_normal(model2scanner: np.ndarray, normal_in_model: np.ndarray) -> np.n
     return n / np.linalg.norm(n)
 
 
+@dataclass(frozen=True)
+class PoseErrors:
+    """A pose against a reference: rotation (deg), centroid translation (mm) and the carried
+    target's error (mm; None when no target was given)."""
+
+    rotation_deg: float
+    translation_mm: float
+    target_mm: float | None = None
+
+    def within(self, deg: float, mm: float) -> bool:
+        """Within ``deg`` and ``mm`` of the reference (rotation and translation)."""
+        return self.rotation_deg < deg and self.translation_mm < mm
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, float]) -> PoseErrors:
+        return cls(float(d["rotation_deg"]), float(d["translation_mm"]), d.get("target_mm"))
+
+
 def pose_errors(
     estimated: np.ndarray,
     truth: np.ndarray,
     model: Model,
     target: np.ndarray | None = None,
     symmetries: Symmetries | None = None,
-) -> dict[str, float]:
+) -> PoseErrors:
     """Rotation (deg), centroid translation (mm) and carried-target (mm) errors vs the truth.
 
     With ``symmetries``, against the nearest of the truth's equivalent poses (a
@@ -51,4 +74,4 @@ def pose_errors(
         key = out["rotation_deg"] / 10.0 + out["translation_mm"] / max(model.scale_mm, 1e-9)
         if best is None or key < best[0]:
             best = (key, out)
-    return best[1]
+    return PoseErrors.from_dict(best[1])

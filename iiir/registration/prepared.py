@@ -5,7 +5,7 @@ What the first registration against a model works out from the model alone
 turns) is paid again by every ``iiir register`` call, each a
 new process: without this file, about 0.4 s of the real bunny's first
 registration (0.78 against 0.36 s) and 0.15 s of a library part's (0.46
-against 0.30 s, the median of the 6 from a depth scan; one-off;
+against 0.30 s, the median of the 6 from a depth scan;
 ``benchmarks/bench_first_registration.py`` measures it against the reference). It is kept in
 :func:`iiir.config.model_cache_dir` (``IIIR_CACHE_DIR``), one file per
 model, named by digests of

@@ -141,7 +141,7 @@ def _chi_quantile_share(dof: int) -> float:
     """Where the ``NOISE_QUANTILE`` quantile of a std estimated with ``dof`` degrees of
     freedom lies, as a share of the true std: the root of the chi-square quantile over dof
     (SciPy's special functions: importing scipy.stats took 0.6 s of each ``iiir register``
-    run; one-off)."""
+    run)."""
     return float(np.sqrt(chdtri(dof, 1.0 - NOISE_QUANTILE) / dof))
 
 
@@ -486,7 +486,7 @@ def grid_viewpoint(points: np.ndarray) -> np.ndarray | None:
     grid (:func:`grid_order`); from other directions it does not. The rays of
     ``GRID_PATCHES`` patches spread over the scan are found (:func:`_grid_rays`, from the
     grid order: a centre found from the lattice's more precise rays gave a wrong model's
-    pose ok where the camera's own centre gives it ambiguous; one-off), and the centre is
+    pose ok where the camera's own centre gives it ambiguous), and the centre is
     the point nearest all of them (least squares; a ray that misses it by more than
     ``RAY_MISS_DEG`` is left out). It stands only when the whole scan, seen from it, lies
     on a pixel grid (``MIN_GRID_ORDER``)."""

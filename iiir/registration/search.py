@@ -90,13 +90,13 @@ class DistanceGrid:
     def of_model(cls, model: Model, res: float, margin: float) -> DistanceGrid:
         """The model's distances, capped at ``margin``: exact where they are below it.
 
-        Only the samples near the surface are queried: the distance is first taken on every
-        ``BAND_STRIDE``-th sample along each axis, and a sample whose nearest such one lies
-        farther beyond the margin than the two lie apart (the distance changes no faster
-        than the point) takes the cap without a query, as its own distance would give it.
-        On the real bunny's 16,000 triangles about half the samples lie beyond the margin,
-        where the queries cost the most, and the grid took 0.18 s instead of 0.37 s
-        (one-off); the grid is the same to the last bit."""
+         Only the samples near the surface are queried: the distance is first taken on every
+         ``BAND_STRIDE``-th sample along each axis, and a sample whose nearest such one lies
+         farther beyond the margin than the two lie apart (the distance changes no faster
+         than the point) takes the cap without a query, as its own distance would give it.
+         On the real bunny's 16,000 triangles about half the samples lie beyond the margin,
+         where the queries cost the most, and the grid took 0.18 s instead of 0.37 s
+        ; the grid is the same to the last bit."""
         lo = model.points.min(axis=0) - margin
         hi = model.points.max(axis=0) + margin
         axes = [np.arange(lo[i], hi[i] + res, res) for i in range(3)]
@@ -144,7 +144,7 @@ class DistanceGrid:
         np.rint(q, out=q)
         np.clip(q, 0, np.array(self.D.shape) - 1, out=q)
         # the flat index as a float product: exact for whole numbers this small, and it took
-        # less than half the time of an integer product or NumPy's ravel_multi_index (one-off)
+        # less than half the time of an integer product or NumPy's ravel_multi_index
         flat = (q @ self._strides()).astype(np.intp)
         return self.D.ravel()[flat]
 
@@ -212,7 +212,7 @@ def visible_from(
 ) -> list[np.ndarray]:
     """Which samples a far viewer along each direction sees: facing it, and not hidden by the
     model (a mesh's rays from every direction cast in one batch: the 150 views of a library
-    part took 31 ms so, against 40 ms direction by direction; one-off)."""
+    part took 31 ms so, against 40 ms direction by direction)."""
     cos = np.cos(np.radians(VIEW_INCIDENCE_DEG))
     facing = [np.flatnonzero(nrm @ v > cos) for v in directions]
     sc = model.scene()
@@ -266,9 +266,7 @@ def model_views(model: Model, spacing: float) -> list[View]:
 
 def view_samples(model: Model, spacing: float, seed: int) -> np.ndarray:
     """(V, ``SWEEP_MODEL_POINTS``, 3): each of :func:`model_views`' views' samples drawn at
-    random, view k's with seed + k (cached on the model: every scan of a sweep draws the same;
-    drawn afresh, they took 7.5 ms a draw, three draws a registration of the real bunny;
-    one-off)."""
+    random, view k's with seed + k (cached on the model: every scan of a sweep draws the same)."""
     cache = model.cache()
     key = ("view samples", round(spacing, 9), seed)
     if key not in cache:
@@ -518,7 +516,7 @@ def _belt_sweep(model: Model, voxel: float, yaw_step_deg: float, seed: int):
     stable face and yaw, the rotation in the belt frame (K, 3, 3), the middle of the surface
     seen from above (K, 2), the height of the model's origin (K,), and the samples it is scored
     on (K, ``SWEEP_MODEL_POINTS``, 3). Worked out afresh for each scan, they took 3.3 to 4.2 ms
-    of each of the library parts' twin scans (one-off)."""
+    of each of the library parts' twin scans."""
     cache = model.cache()
     key = ("belt sweep", round(voxel, 9), float(yaw_step_deg), seed)
     if key in cache:

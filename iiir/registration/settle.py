@@ -52,7 +52,7 @@ TWIN_ANGLES = (90.0, 180.0, 270.0)
 
 #: A turn is a near-symmetry of the model when the turned model lies on itself within this
 #: share of its size (RMS): the panel's half turns (0.001; its quarter turns 0.06 to 0.21,
-#: the bunny's turns 0.055 and more; one-off, the test checks only which turns pass).
+#: the bunny's turns 0.055 and more; the test checks which turns pass).
 NEAR_TWIN_SHARE = 0.02
 
 
@@ -62,8 +62,8 @@ TWIN_ROUNDS = 2
 
 
 #: A turned twin (not a near-symmetry) stops after its first surface fit when the evidence
-#: against it is then above this (ten times the close margin). In the 30-seed study (one-off,
-#: 482 such twins) none that ended within an evidence of 1 of the best had more than 1.72
+#: against it is then above this (ten times the close margin). In the 30-seed study (482 such
+#: twins) none that ended within an evidence of 1 of the best had more than 1.72
 #: after its first fit; the bunny's have about 7.
 HOPELESS_TWIN_EVIDENCE = 10 * CLOSE_EVIDENCE
 
@@ -71,7 +71,7 @@ HOPELESS_TWIN_EVIDENCE = 10 * CLOSE_EVIDENCE
 #: A contender's first surface fit is cut short, and the hopeless test above asked at once,
 #: where its residuals' std is still above this many times the scan's noise after
 #: ``GIVE_UP_AFTER`` iterations. Of the contenders and twins of 50 scans (the real bunny and
-#: its crops 8, depth-camera twin 24, stereo twin 18; one-off), those that ended within an
+#: its crops 8, depth-camera twin 24, stereo twin 18), those that ended within an
 #: evidence of 1 of the best had at most 1.5 times the noise by then, within 3 at most 4.0
 #: times; the hopeless ones of the real bunny 24 to 130 times it (their evidence 6.5 and
 #: more).

@@ -163,7 +163,7 @@ def _error_unless_above(model: Model, T: np.ndarray, pts: np.ndarray, level: flo
     :meth:`~iiir.registration.model.Model.distance_floor` (a percentile cannot fall when
     every value rises). A turned model lies far off its surface, where the exact distances
     to a fine mesh cost the most: on the real bunny's 16,000 triangles the symmetry search
-    took 0.25 s with exact distances only and 0.08 s with the bound (one-off). Only for
+    took 0.25 s with exact distances only and 0.08 s with the bound. Only for
     meshes whose edges are all shorter than ``FLOOR_EDGE_SHARE`` of the model's size: a CAD
     mesh's long triangles leave the bound below zero, where it decides nothing."""
     if model.mesh is not None and model.longest_edge() <= FLOOR_EDGE_SHARE * model.scale_mm:

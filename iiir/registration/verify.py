@@ -73,7 +73,7 @@ MIN_LOG_LR = 10.0
 #: not a slide) is told apart only from this 2 log LR on. Between twins the ratio compares
 #: two refinements that can each end in a slightly different optimum along what a partial
 #: view leaves loose. On 384 registrations of 48 cut-short depth-camera scans (8 seeds; a
-#: one-off probe, not in the tree) the panel's twin came back ok and wrong 3 times, with
+#:) the panel's twin came back ok and wrong 3 times, with
 #: 2 log LR 12.0 to 15.1 against the right pose, where the right pose refined from the truth
 #: beats it by 21.7. Fitted: about a third above the largest of those wrong oks.
 MIN_TWIN_LOG_LR, TWIN_TURN_DEG = 20.0, 45.0
@@ -451,7 +451,7 @@ def ransac_plane(
     those points: ((a, b, c, d) with a unit normal, the indices of the points within
     ``thickness`` of it). The same generator gives the same plane in every process; Open3D's
     ``segment_plane`` draws over threads, and on the same points and seed its plane differed
-    between processes (one-off)."""
+    between processes."""
     tri = points[rng.integers(len(points), size=(iterations, 3))]
     normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     length = np.linalg.norm(normal, axis=1)

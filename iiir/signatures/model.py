@@ -6,7 +6,7 @@ from __future__ import annotations
 import base64
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from iiir.signatures.paper import (
 from iiir.signatures.result import TARGET_VOID, Recognition
 
 FORMAT = "iiir-signature-model"
+#: The recognizers a model holds: the paper's and the improved one.
+Recognizer = Literal["paper", "improved"]
+RECOGNIZERS: tuple[str, ...] = get_args(Recognizer)
 
 
 def _encode(a: np.ndarray) -> str:
@@ -45,11 +48,11 @@ class SignatureModel:
     def recognize(
         self,
         img: np.ndarray,
-        method: str = "improved",
+        method: Recognizer = "improved",
         tolerance: float | None = None,
         verification: float = DEFAULT_VERIFICATION,
     ) -> Recognition:
-        if method not in ("paper", "improved"):
+        if method not in RECOGNIZERS:
             raise ValueError(f"method must be 'paper' or 'improved', got {method!r}")
         blob = blob_from_image(img, descriptors=method == "paper")
         if method == "paper":

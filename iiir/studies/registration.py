@@ -259,15 +259,15 @@ def _scan_rows(
             if ls.part_truth is not None:  # does the wrong model sit where the part is?
                 e = pose_errors(T, ls.part_truth, model, None, sym)
                 row["at_part_pose"] = bool(
-                    e["rotation_deg"] < RIGHT_DEG and e["translation_mm"] < RIGHT_MM
+                    e.rotation_deg < RIGHT_DEG and e.translation_mm < RIGHT_MM
                 )
         else:
             e = pose_errors(T, ls.truth, model, ls.target, sym)
             row.update(
-                rotation_deg=e["rotation_deg"],
-                translation_mm=e["translation_mm"],
+                rotation_deg=e.rotation_deg,
+                translation_mm=e.translation_mm,
                 target_mm=e.get("target_mm", np.nan),
-                right=bool(e["rotation_deg"] < RIGHT_DEG and e["translation_mm"] < RIGHT_MM),
+                right=bool(e.rotation_deg < RIGHT_DEG and e.translation_mm < RIGHT_MM),
             )
         row["ok"] = row["status"] == "ok"
         row["wrong_ok"] = row["ok"] and not row["right"]
@@ -593,7 +593,7 @@ def registration_records(
             "reproduced": None,
             "improved": MIN_TWIN_LOG_LR,
             "note": f"for a rival turned by more than {TWIN_TURN_DEG:g} deg: fitted to 384 "
-            "registrations of 48 cut-short depth-camera scans (a one-off probe), where twins "
+            "registrations of 48 cut-short depth-camera scans, where twins "
             "came back ok and wrong at 12.0 to 15.1",
         }
     )
@@ -635,7 +635,7 @@ def registration_trials(
                 viewpoint=ls.viewpoint,
             )
             e = pose_errors(res.model2scanner, ls.truth, models[part.name], ls.target)
-            right = e["rotation_deg"] < RIGHT_DEG and e["translation_mm"] < RIGHT_MM
+            right = e.rotation_deg < RIGHT_DEG and e.translation_mm < RIGHT_MM
             rows.append(
                 {
                     "source": "twin",
@@ -643,13 +643,11 @@ def registration_trials(
                     "method": method,
                     "status": res.status,
                     "seconds": res.seconds,
-                    **e,
+                    **e.to_dict(),
                     "right": right,
                     "ok": res.status == "ok",
                     "wrong_ok": res.status == "ok" and not right,
-                    "precise": right
-                    and e["rotation_deg"] < SUCCESS_DEG
-                    and e["target_mm"] < SUCCESS_MM,
+                    "precise": right and e.rotation_deg < SUCCESS_DEG and e.target_mm < SUCCESS_MM,
                 }
             )
     return rows

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from iiir.config import REPO_ROOT
 from iiir.figures import calibration as fig_calibration
 from iiir.figures import normal as fig_normal
 from iiir.inspect.plan import PlanSettings, plan_inspection
@@ -113,9 +114,8 @@ THIN = tuple(f"{k:02d}" for k in range(1, 11))  # every numbered notebook
 
 def test_thin_notebooks_stay_thin():
     import json
-    from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1] / "notebooks"
+    root = REPO_ROOT / "notebooks"
     found = sorted(root.glob("[0-9][0-9]_*.ipynb"))
     assert [p.name[:2] for p in found] == list(THIN)
     for path in found:

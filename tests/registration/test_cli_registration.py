@@ -67,7 +67,7 @@ def test_register_ok_exits_0_and_writes_the_documented_json(
     truth = json.loads(plate_scan.with_name("plate.truth.json").read_text())
     model = Model.from_part(load_part("plate"))
     e = pose_errors(np.array(result["model2scanner"]), np.array(truth["model2scanner"]), model)
-    assert e["rotation_deg"] < 0.6 and e["translation_mm"] < 0.6
+    assert e.rotation_deg < 0.6 and e.translation_mm < 0.6
 
 
 def test_register_an_organized_cloud_leaves_its_nan_pixels_out(plate_scan, tmp_path):
@@ -116,7 +116,7 @@ def test_register_a_mesh_file_as_model(plate_scan, cell_file, tmp_path, method):
     argv = ["register", str(mesh), str(plate_scan), "--method", method, "--out", str(out)]
     assert run([*argv, "--cell", str(cell_file)]) == 0
     status, e = _errors_against_truth(out, plate_scan)
-    assert status == "ok" and e["rotation_deg"] < 0.6 and e["translation_mm"] < 0.6
+    assert status == "ok" and e.rotation_deg < 0.6 and e.translation_mm < 0.6
 
 
 @pytest.mark.parametrize("method", ["prior", "fast", "general"])
@@ -128,7 +128,7 @@ def test_register_a_point_cloud_without_normals_as_model(plate_scan, cell_file, 
     argv = ["register", str(xyz), str(plate_scan), "--method", method, "--out", str(out)]
     assert run([*argv, "--cell", str(cell_file)]) == 0
     status, e = _errors_against_truth(out, plate_scan)
-    assert status == "ok" and e["rotation_deg"] < 0.8 and e["translation_mm"] < 0.8
+    assert status == "ok" and e.rotation_deg < 0.8 and e.translation_mm < 0.8
 
 
 @pytest.mark.parametrize(
@@ -224,7 +224,7 @@ def test_register_a_depth_camera_scan(tmp_path):
     truth = json.loads(scan.with_name("bracket.truth.json").read_text())
     model = Model.from_part(load_part("bracket"))
     e = pose_errors(np.array(result["model2scanner"]), np.array(truth["model2scanner"]), model)
-    assert result["method"] == "general" and e["rotation_deg"] < 1.0 and e["translation_mm"] < 2.0
+    assert result["method"] == "general" and e.rotation_deg < 1.0 and e.translation_mm < 2.0
 
 
 def test_cell_twin_and_a_bad_cell(tmp_path, capsys):

@@ -83,7 +83,7 @@ def test_plate_pose_is_recovered_within_its_statistical_bound(models, seed):
     res = _register(_model(models, "plate"), scan)
     assert res.method == "prior" and res.status == "ok", res.reason
     e = _errors(res, scan, _model(models, "plate"), part)
-    assert e["target_mm"] < 0.6 and e["rotation_deg"] < 0.6
+    assert e.target_mm < 0.6 and e.rotation_deg < 0.6
     assert res.pose_std.outline_held_directions == 0
     # the predicted std is of the size of the errors the Monte Carlo sees
     assert 0.05 < res.pose_std.translation_mm < 0.5
@@ -125,7 +125,7 @@ def test_non_symmetric_parts_come_back_ok_and_right(models, name, method):
     res = _register(_model(models, name), scan, method)
     assert res.status == "ok", res.reason
     e = _errors(res, scan, _model(models, name), part)
-    assert e["rotation_deg"] < 2.0 and e["target_mm"] < 2.0
+    assert e.rotation_deg < 2.0 and e.target_mm < 2.0
 
 
 def test_symmetric_box_is_one_answer_with_its_symmetries(models):
@@ -140,7 +140,7 @@ def test_symmetric_box_is_one_answer_with_its_symmetries(models):
     turns = res.symmetries["turns"]
     assert len(turns) == 3 and all(t["angle_deg"] == pytest.approx(180.0, abs=0.5) for t in turns)
     e = _errors(res, scan, model, part)
-    assert e["rotation_deg"] < 2.0 and e["translation_mm"] < 2.0
+    assert e.rotation_deg < 2.0 and e.translation_mm < 2.0
     view = CELL.viewpoints_in_scanner.mean(axis=0)
 
     def facing(T):
@@ -211,9 +211,9 @@ def test_a_near_symmetric_twin_is_never_passed_as_ok(models, name, seed, method)
         pose_errors(c.model2scanner, scan.model2scanner, model, part.target_in_model)
         for c in res.candidates
     ]
-    assert min(e["rotation_deg"] for e in errs) < 2.0
+    assert min(e.rotation_deg for e in errs) < 2.0
     if res.status == "ok":
-        assert errs[0]["rotation_deg"] < 2.0 and errs[0]["target_mm"] < 2.0, res.reason
+        assert errs[0].rotation_deg < 2.0 and errs[0].target_mm < 2.0, res.reason
     else:
         assert res.status == "ambiguous", res.reason
 
@@ -228,7 +228,7 @@ def test_the_notch_tells_the_block_from_its_twin(models, method):
     scan = scan_part(part, seed=101)
     res = _register(model, scan, method)
     assert res.status == "ok", res.reason
-    assert _errors(res, scan, model, part)["rotation_deg"] < 3.0
+    assert _errors(res, scan, model, part).rotation_deg < 3.0
     runner_up = res.candidates[1]
     assert runner_up.evidence < MIN_EVIDENCE <= MIN_LOG_LR <= runner_up.likelihood_ratio
 
@@ -281,7 +281,7 @@ def test_the_right_pose_of_a_near_symmetric_part_is_among_the_candidates(models,
     sym = model_symmetries(model)
 
     def rotation_error(T):
-        return pose_errors(T, scan.model2scanner, model, part.target_in_model, sym)["rotation_deg"]
+        return pose_errors(T, scan.model2scanner, model, part.target_in_model, sym).rotation_deg
 
     res = register(model, scan.points_in_scanner, method, seed=seed)
     assert min(rotation_error(c.model2scanner) for c in res.candidates) < 2.0
@@ -420,7 +420,7 @@ def test_an_exported_scan_whose_surfaces_mislead_finds_its_camera_from_the_grid(
     else:
         assert res.status == "ok", res.reason
     e = pose_errors(res.model2scanner, ls.truth, model, ls.target, model_symmetries(model))
-    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 1.0, e
+    assert e.rotation_deg < 1.0 and e.translation_mm < 1.0, e
 
 
 def test_an_exported_scan_whose_origin_looks_like_a_camera_registers(models):
@@ -434,7 +434,7 @@ def test_an_exported_scan_whose_origin_looks_like_a_camera_registers(models):
     res = register(plate, ls.points)
     assert res.status == "ok" and "does not confirm it" in res.viewpoint["source"], res.reason
     e = pose_errors(res.model2scanner, ls.truth, plate, ls.target)
-    assert e["rotation_deg"] < 1.0 and e["target_mm"] < 1.0, e
+    assert e.rotation_deg < 1.0 and e.target_mm < 1.0, e
     wrong = next(iter(evaluation.wrong_model_scans([("housing", "bracket")], [2])))
     res = register(_model(models, "bracket"), wrong.points)
     assert res.status == "failed" and res.viewpoint["source"] == "the scan frame's origin"
@@ -451,7 +451,7 @@ def test_an_estimated_viewpoint_is_tried_from_both_sides(models):
     res = register(box, ls.points)
     assert res.viewpoint["source"].startswith("estimated") and res.status == "ok", res.reason
     e = pose_errors(res.model2scanner, ls.truth, box, ls.target, model_symmetries(box))
-    assert e["rotation_deg"] < 2.0 and e["target_mm"] < 2.0, e
+    assert e.rotation_deg < 2.0 and e.target_mm < 2.0, e
 
 
 def test_every_turned_twin_of_a_nearly_box_symmetric_part_is_scored(models):
@@ -464,7 +464,7 @@ def test_every_turned_twin_of_a_nearly_box_symmetric_part_is_scored(models):
     res = register(block, ls.points)
     assert res.status == "ok", res.reason
     e = pose_errors(res.model2scanner, ls.truth, block, ls.target, model_symmetries(block))
-    assert e["rotation_deg"] < 2.0 and e["target_mm"] < 2.0, e
+    assert e.rotation_deg < 2.0 and e.target_mm < 2.0, e
 
 
 def test_a_scan_cut_short_of_the_outline_does_not_pin_the_pose(models):
@@ -512,7 +512,7 @@ def test_a_near_symmetric_part_cut_short_is_told_from_its_twin(models):
             ls, points = _cut_short(seed, crop)
             res = register(panel, points)
             e = pose_errors(res.model2scanner, ls.truth, panel, ls.target, sym)
-            right = e["rotation_deg"] < 10.0 and e["translation_mm"] < 10.0
+            right = e.rotation_deg < 10.0 and e.translation_mm < 10.0
             assert res.status != "ok" or right, (seed, crop, e)
             outcomes.append((res.status, right))
     assert outcomes.count(("ok", True)) >= 4, outcomes
@@ -535,7 +535,7 @@ def test_twins_that_a_cut_short_scan_tells_apart_only_weakly_are_ambiguous_not_w
     for seed in range(12):
         res = register(panel, points, seed=seed)
         e = pose_errors(res.model2scanner, ls.truth, panel, ls.target, sym)
-        right = e["rotation_deg"] < 10.0 and e["translation_mm"] < 10.0
+        right = e.rotation_deg < 10.0 and e.translation_mm < 10.0
         assert res.status != "ok" or right, (seed, e)
         assert res.status != "failed", (seed, res.reason)
 
@@ -565,7 +565,7 @@ def test_a_cad_file_wound_inside_out_or_mixed_registers_as_the_part(tmp_path, wi
         res = register(model, ls.points)
         e = pose_errors(res.model2scanner, ls.truth, model, ls.target, model_symmetries(model))
         assert res.status == "ok", res.reason
-        assert e["rotation_deg"] < 2.0 and e["translation_mm"] < 2.0, e
+        assert e.rotation_deg < 2.0 and e.translation_mm < 2.0, e
 
 
 def test_a_mesh_wound_alike_is_told_from_one_that_is_not():
@@ -608,7 +608,7 @@ def test_the_papers_pipeline_is_graded_not_trusted(models):
         scan = scan_part(part, seed=seed)
         res = _register(_model(models, "housing"), scan, "paper", seed=0)
         e = pose_errors(res.model2scanner, scan.model2scanner, _model(models, "housing"))
-        right = e["rotation_deg"] < 2.0 and e["translation_mm"] < 2.0
+        right = e.rotation_deg < 2.0 and e.translation_mm < 2.0
         wrong += not right
         assert res.status != "ok" or right, (seed, e)
     assert wrong >= 1  # the grading was put to the test on these seeds
@@ -616,7 +616,7 @@ def test_the_papers_pipeline_is_graded_not_trusted(models):
     crop = [s for s in evaluation.bunny_scans(1) if s.name == "bun000/crop0"][0]
     res = register(bunny, crop.points, "paper", seed=0)
     e = pose_errors(res.model2scanner, crop.truth, bunny)
-    assert res.status == "ok" and e["rotation_deg"] < 1.0, (res.reason, e)
+    assert res.status == "ok" and e.rotation_deg < 1.0, (res.reason, e)
     # the whole scan: the paper's pose is 0.4 deg off, and its refinement fits
     whole = [s for s in evaluation.bunny_scans(0) if s.name == "bun000"][0]
     res = register(bunny, whole.points, "paper", seed=0)
@@ -649,7 +649,7 @@ def test_a_depth_camera_scan_registers_without_any_cell(models, name, seed):
     assert res.method == "general" and res.status == "ok", res.reason
     assert res.viewpoint["source"] == "the scan frame's origin"
     e = pose_errors(res.model2scanner, scan.model2scanner, model, part.target_in_model)
-    assert e["rotation_deg"] < 1.0 and e["target_mm"] < 3.0
+    assert e.rotation_deg < 1.0 and e.target_mm < 3.0
     # the noise it measured on the scan is the depth camera's (1 mm at 500 mm, growing as z^2)
     depth = np.median(scan.points_in_scanner[:, 2])
     assert 0.5 < res.scan["noise_mm"] / (depth / 500.0) ** 2 < 2.0
@@ -665,7 +665,7 @@ def test_a_scan_in_an_arbitrary_frame_registers(models):
     world = make_transform(Rotation.random(random_state=rng), [400.0, -300.0, 250.0])
     res = register(model, apply_transform(world, scan.points_in_scanner))
     e = pose_errors(res.model2scanner, world @ scan.model2scanner, model, part.target_in_model)
-    assert e["rotation_deg"] < 2.0 and e["target_mm"] < 3.0
+    assert e.rotation_deg < 2.0 and e.target_mm < 3.0
 
 
 def test_another_cell_with_another_belt_direction(models):
@@ -681,7 +681,7 @@ def test_another_cell_with_another_belt_direction(models):
     res = _register(_model(models, "bracket"), scan, cell=cell)
     assert res.method == "prior" and res.status == "ok", res.reason
     e = _errors(res, scan, _model(models, "bracket"), part)
-    assert e["rotation_deg"] < 2.0 and e["target_mm"] < 2.0
+    assert e.rotation_deg < 2.0 and e.target_mm < 2.0
     # the twin's own belt would have put the part elsewhere: the prior must fail with it
     wrong = _register(_model(models, "bracket"), scan, "prior")
     assert wrong.status == "failed"
@@ -754,7 +754,7 @@ def test_a_noisy_camera_frame_scans_viewpoint_is_its_origin(models):
     res = register(model, scan.points_in_scanner)
     e = pose_errors(res.model2scanner, scan.model2scanner, model, None, model_symmetries(model))
     assert res.status == "ok"
-    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 2.0
+    assert e.rotation_deg < 1.0 and e.translation_mm < 2.0
 
 
 def test_noise_along_the_rays_of_an_oblique_face_is_not_seen_through():
@@ -858,7 +858,7 @@ def test_the_units_do_not_matter(units_per_mm):
         back = np.linalg.inv(s) @ b.model2scanner @ s
         e = pose_errors(back, a.model2scanner if mesh else ls.truth, mm)
         bound = 0.1 if mesh else 1.0
-        assert e["rotation_deg"] < bound and e["translation_mm"] < bound, (name, e)
+        assert e.rotation_deg < bound and e.translation_mm < bound, (name, e)
 
 
 def test_a_twin_is_a_rival_turned_by_more_than_the_bound_up_to_the_models_symmetries(models):
@@ -998,7 +998,7 @@ def test_the_table_left_in_a_scan_is_the_parts_support_not_a_misfit(models):
     res = register(model, scan.points_in_scanner)
     assert res.status == "ok", res.reason
     e = pose_errors(res.model2scanner, scan.model2scanner, model, None, model_symmetries(model))
-    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 2.0, e
+    assert e.rotation_deg < 1.0 and e.translation_mm < 2.0, e
     plane = np.asarray(res.support["plane"])
     assert plane[:3] @ table[:3] > np.cos(np.radians(1.0))
     centre = scan.model2scanner[:3, 3]
@@ -1038,7 +1038,7 @@ def test_a_model_in_metres_rests_on_the_same_faces_and_its_table_is_found():
     assert b.support["share"] == pytest.approx(a.support["share"], abs=0.01)
     s = np.diag([1000.0] * 3 + [1.0])
     e = pose_errors(s @ b.model2scanner @ np.linalg.inv(s), a.model2scanner, mm)
-    assert e["rotation_deg"] < 0.1 and e["translation_mm"] < 0.1, e
+    assert e.rotation_deg < 0.1 and e.translation_mm < 0.1, e
 
 
 def test_the_support_plane_is_found_again_the_same_and_within_its_noise():
@@ -1121,7 +1121,7 @@ def test_a_twin_upside_down_does_not_win_on_the_table_left_in_the_scan(models):
     res = register(model, scan.points_in_scanner, seed=3)
     e = pose_errors(res.model2scanner, scan.model2scanner, model, None, model_symmetries(model))
     assert res.status == "ok", res.reason
-    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 2.0, e
+    assert e.rotation_deg < 1.0 and e.translation_mm < 2.0, e
     assert res.support["share"] > 0.1
 
 

@@ -4,13 +4,13 @@ and recognition, the improved recognizer on real MPEG-7 silhouettes, bad input, 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
 from iiir.cli import main
+from iiir.config import SHARED_DATA_DIR
 from iiir.signatures import baselines as sig_base
 from iiir.signatures import blobs as sig_blobs
 from iiir.signatures import improved as sig_improved
@@ -18,7 +18,7 @@ from iiir.signatures import model as sig_model
 from iiir.signatures import paper as sig_paper
 from iiir.signatures import result as sig_result
 
-MPEG7 = Path(__file__).resolve().parents[2] / "shared" / "data" / "shapes" / "mpeg7_ce1_partB"
+MPEG7 = SHARED_DATA_DIR / "shapes" / "mpeg7_ce1_partB"
 needs_mpeg7 = pytest.mark.skipif(not MPEG7.is_dir(), reason="MPEG-7 silhouettes not present")
 
 

@@ -24,7 +24,7 @@ def test_bunny_scan_registers_to_the_reference_alignment(scan):
     assert res.status == "ok", res.reason
     e = pose_errors(res.model2scanner, b.model2scanner, model)
     # the reference is itself an ICP alignment with ~0.1 mm median residual (see the notebook)
-    assert e["rotation_deg"] < 0.2 and e["translation_mm"] < 0.3
+    assert e.rotation_deg < 0.2 and e.translation_mm < 0.3
     # the real scanner's noise is an order of magnitude below the twin's
     assert 0.05 < res.noise_mm < 0.5
 
@@ -100,7 +100,7 @@ def test_the_bunny_seen_from_its_other_sides_registers(side, frame):
         assert res.viewpoint["source"].startswith(ESTIMATED), res.viewpoint["source"]
     assert res.status == "ok", res.reason
     e = pose_errors(res.model2scanner, truth, model)
-    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 1.0
+    assert e.rotation_deg < 1.0 and e.translation_mm < 1.0
 
 
 @pytest.mark.parametrize("side", list(OTHER_SIDES))
@@ -141,4 +141,4 @@ def test_a_low_noise_scan_in_a_frame_whose_origin_looks_like_its_scanner_registe
     assert res.status == "ok", res.reason
     assert res.viewpoint["source"].startswith(ESTIMATED), res.viewpoint["source"]
     e = pose_errors(res.model2scanner, truth, model)
-    assert e["rotation_deg"] < 1.0 and e["translation_mm"] < 1.0
+    assert e.rotation_deg < 1.0 and e.translation_mm < 1.0

@@ -8,18 +8,18 @@ from __future__ import annotations
 import asyncio
 import json
 import time
-from pathlib import Path
 
 import pytest
 import yaml
 
 from iiir.cli import main
+from iiir.config import DATASETS_DIR
 from iiir.line import control as plantctl
 from iiir.line.plant import load_plant
 from iiir.line.rules import compile_condition, evaluate
 from iiir.line.statusdb import StatusDB, read_status
 
-DEMO = Path(__file__).resolve().parents[1] / "datasets" / "plant" / "plant.yaml"
+DEMO = DATASETS_DIR / "plant" / "plant.yaml"
 
 
 # --------------------------------------------------------------------------- the plant file
