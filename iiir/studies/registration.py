@@ -266,7 +266,7 @@ def _scan_rows(
             row.update(
                 rotation_deg=e.rotation_deg,
                 translation_mm=e.translation_mm,
-                target_mm=e.get("target_mm", np.nan),
+                target_mm=np.nan if e.target_mm is None else e.target_mm,
                 right=bool(e.rotation_deg < RIGHT_DEG and e.translation_mm < RIGHT_MM),
             )
         row["ok"] = row["status"] == "ok"

@@ -234,7 +234,7 @@ def test_cell_twin_and_a_bad_cell(tmp_path, capsys):
     assert {"scanner2robot", "belt", "scanner", "robot"} <= set(data)
     assert run(["cell", str(good)]) == 0
     for change, message in (
-        ({"belt_speed": 3}, "unknown field 'belt_speed'"),
+        ({"belt_speed": 3}, "unknown field belt_speed"),
         ({"belt": {**data["belt"], "speed_mm_s": -1}}, "speed_mm_s"),
         ({"belt": {**data["belt"], "direction_in_robot": [0, 0, 1]}}, "direction_in_robot"),
         ({"scanner2robot": [[1, 0], [0, 1]]}, "scanner2robot"),
