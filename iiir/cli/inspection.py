@@ -18,7 +18,6 @@ from iiir.cli.common import (
     parse_vector,
 )
 from iiir.io import dumps_json, write_json
-from iiir.twin.cell import scanner_for, twin_cell
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -99,6 +98,8 @@ def _cmd_scan(args: argparse.Namespace) -> int:
             )
         scan = depth_scan_part(part, seed=args.seed, yaw_deg=args.yaw)
     else:
+        from iiir.twin.cell import scanner_for
+
         scanner = scanner_for(cell) if cell is not None else None
         scan = scan_part(part, seed=args.seed, placement=placement, scanner=scanner)
     path, truth = scan.save(args.out)
@@ -122,7 +123,25 @@ def _cmd_cell(args: argparse.Namespace) -> int:
 
     if bool(args.twin) == bool(args.cell):
         raise InputError("give exactly one of --twin or CELL.json")
-    cell = twin_cell() if args.twin else Cell.load(args.cell)
+    if args.truth and not args.twin:
+        raise InputError("--truth goes with --twin: the truth is the twin's alone")
+    if args.twin:
+        from iiir.twin.cell import twin_cell
+        from iiir.twin.commission import truth_cell
+
+        cell = truth_cell() if args.truth else twin_cell()
+    else:
+        cell = Cell.load(args.cell)
+    emit(cell.to_dict(), args.out)
+    return EXIT_OK
+
+
+def _cmd_commission(args: argparse.Namespace) -> int:
+    if args.twin != "inspection":
+        raise InputError(f"--twin {args.twin}: only the inspection cell is commissioned here")
+    from iiir.twin.commission import commission_twin
+
+    cell = commission_twin(args.seed)
     emit(cell.to_dict(), args.out)
     return EXIT_OK
 
@@ -345,14 +364,30 @@ def add_commands(sub) -> None:
     p = sub.add_parser(
         "cell",
         help="write or check a cell description (cell.json)",
-        description="Print the cell description as JSON: with --twin, the twin's own "
-        "(scanner2robot from the bundled calibration run, the belt, the scanner's noise and "
-        "cameras, the robot); with CELL.json, that file validated.",
+        description="Print the cell description as JSON: with --twin, the twin's commissioned "
+        "description (every value measured by iiir commission, with its provenance); with "
+        "--twin --truth, the twin's own truth in the same layout, marked as truth, for scoring; "
+        "with CELL.json, that file validated.",
     )
     p.add_argument("cell", nargs="?", metavar="CELL.json", help="a cell description to check")
-    p.add_argument("--twin", action="store_true", help="the twin's own cell description")
+    p.add_argument("--twin", action="store_true", help="the twin's commissioned description")
+    p.add_argument("--truth", action="store_true", help="with --twin: the twin's truth")
     p.add_argument("--out", metavar="CELL.json", help="also write the JSON here")
     p.set_defaults(func=_cmd_cell)
+    p = sub.add_parser(
+        "commission",
+        help="commission a cell on the twin: measure every value a method uses",
+        description="Run on the twin the procedures an integrator runs, from its sensors' "
+        "outputs only: the probe touches (scanner2robot, Eqs. (1)-(5)), a marker on the belt "
+        "(plane, direction, speed), a flat plate (the scanner's noise), a checkerboard target "
+        "(cv2.calibrateCamera, cv2.calibrateHandEye's five methods, one joint refinement), a "
+        "commanded motion (the delays). Print the cell description with each value's "
+        "provenance {kind, procedure, n, std}.",
+    )
+    p.add_argument("--twin", required=True, choices=("inspection",), help="the twin's cell")
+    p.add_argument("--seed", type=int, default=0, help="seeds every measurement")
+    p.add_argument("--out", metavar="CELL.json", help="also write the JSON here")
+    p.set_defaults(func=_cmd_commission)
     p = sub.add_parser("robots", help="list the robots", description="List the 6R robots.")
     p.add_argument("--json", action="store_true", help="print joints and limits as JSON")
     p.set_defaults(func=_cmd_robots)

@@ -19,19 +19,33 @@ constant of the twin stands in for it)::
         "viewpoints_in_scanner": [[x, y, z], ...]   the scanner's camera centre(s) in S
       },
       "robot": "abb_irb2400",                                    (optional)
-      "working_range_x_mm": [-300, 300]   the paper's box range of the camera's X (optional)
+      "working_range_x_mm": [-300, 300],  the paper's box range of the camera's X (optional)
+      "camera": {                                                (optional)
+        "intrinsics": {"fx": .., "fy": .., "cx": .., "cy": .., "dist": [k1, k2, p1, p2, k3]},
+        "image_size_px": [640, 480],
+        "camera2flange": [[...], ..., [0, 0, 0, 1]]   the inspection camera on the flange (mm)
+      },
+      "delays": {"loop_s": .., "command_s": ..},                 (optional)
+      "provenance": {                     where each value came from (optional)
+        "belt.speed_mm_s": {"kind": "measured", "procedure": "...", "n": 240, "std": 0.02},
+        ...
+      },
+      "truth": false                      true: the twin's own truth, for scoring only
     }
 
-``iiir cell --twin --out cell.json`` writes the twin's own description.
+``iiir commission --twin inspection --seed S --out cell.json`` measures a cell
+on the twin by the procedures an integrator runs (:mod:`iiir.inspect.commission`);
+``iiir cell --twin`` writes the twin's commissioned description, ``iiir cell
+--twin --truth`` its truth (marked ``"truth": true``).
 Without a belt, registration uses the general method; with one, the belt
 prior. Unknown fields are refused, so a misspelt field is not silently ignored.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -52,6 +66,32 @@ class ScannerFile(FileModel):
     viewpoints_in_scanner: list[Vec3] | None = Field(default=None, min_length=1)
 
 
+class IntrinsicsFile(FileModel):
+    fx: Positive
+    fy: Positive
+    cx: float = Field(allow_inf_nan=False)
+    cy: float = Field(allow_inf_nan=False)
+    dist: list[Annotated[float, Field(allow_inf_nan=False)]] = Field(default=[], max_length=14)
+
+
+class CameraFile(FileModel):
+    intrinsics: IntrinsicsFile
+    image_size_px: tuple[Annotated[int, Field(gt=0)], Annotated[int, Field(gt=0)]] = (640, 480)
+    camera2flange: Matrix4 | None = None
+
+
+class DelaysFile(FileModel):
+    loop_s: float = Field(ge=0, allow_inf_nan=False)
+    command_s: float = Field(ge=0, allow_inf_nan=False)
+
+
+class ProvenanceFile(FileModel):
+    kind: Literal["measured", "input", "truth"]
+    procedure: str = ""
+    n: int | None = None
+    std: float | list[float] | None = None
+
+
 class CellFile(FileModel):
     """``cell.json`` as written (see the module)."""
 
@@ -62,6 +102,10 @@ class CellFile(FileModel):
     scanner: ScannerFile | None = None
     robot: str | None = None
     working_range_x_mm: tuple[float, float] | None = None
+    camera: CameraFile | None = None
+    delays: DelaysFile | None = None
+    provenance: dict[str, ProvenanceFile] = {}
+    truth: bool = False
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -78,6 +122,79 @@ def _unit(value, what: str) -> np.ndarray:
     if np.linalg.norm(v) < 1e-12:
         raise ValueError(f"{what} must not be zero")
     return v / np.linalg.norm(v)
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """A camera's intrinsics (pixels; OpenCV's model): focal lengths, principal point, the
+    distortion coefficients (k1, k2, p1, p2, k3, ...), the image size."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    dist: tuple[float, ...] = ()
+    width: int = 640
+    height: int = 480
+
+    @property
+    def focal_px(self) -> float:
+        """One focal length for scale: the geometric mean of fx and fy."""
+        return float(np.sqrt(self.fx * self.fy))
+
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def distortion(self) -> np.ndarray:
+        return np.asarray(self.dist if self.dist else np.zeros(5), dtype=float)
+
+    def scale_mm_per_px(self, distance_mm: float) -> float:
+        """The image scale of a fronto-parallel plane at this distance."""
+        return float(distance_mm) / self.focal_px
+
+    def undistort_points(self, pixels: np.ndarray) -> np.ndarray:
+        """(N, 2) distorted pixels to where an ideal pinhole with the same K puts them."""
+        import cv2
+
+        p = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)
+        if not self.dist or not np.any(self.dist):
+            return p.reshape(-1, 2).copy()
+        K = self.K()
+        return cv2.undistortPoints(p, K, self.distortion(), P=K).reshape(-1, 2)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "dist": self.dist}
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """The inspection camera as the cell knows it: intrinsics and where it sits on the flange."""
+
+    intrinsics: Intrinsics
+    camera2flange: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Delays:
+    """The control loop's delays (s): a command's way to the arm's motion (``command_s``),
+    and from a command to the camera seeing its effect settle (``loop_s``, dead time + lag)."""
+
+    loop_s: float
+    command_s: float
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where one value of the cell came from: ``measured`` by a procedure (its number of
+    measurements and its standard uncertainty), an ``input`` we set, or the twin's ``truth``."""
+
+    kind: Literal["measured", "input", "truth"]
+    procedure: str = ""
+    n: int | None = None
+    std: float | list[float] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "procedure": self.procedure, "n": self.n, "std": self.std}
 
 
 @dataclass(frozen=True)
@@ -151,6 +268,10 @@ class Cell:
     robot: str | None = None
     working_range_x_mm: tuple[float, float] | None = None
     name: str = ""
+    camera: CameraCalibration | None = None
+    delays: Delays | None = None
+    provenance: dict[str, Provenance] = field(default_factory=dict)
+    truth: bool = False
 
     def belt2scanner(self) -> np.ndarray | None:
         """The belt frame at t = 0 in S, rigid (None without a belt)."""
@@ -174,6 +295,17 @@ class Cell:
             out["robot"] = self.robot
         if self.working_range_x_mm is not None:
             out["working_range_x_mm"] = list(self.working_range_x_mm)
+        if self.camera is not None:
+            i = self.camera.intrinsics
+            out["camera"] = {"intrinsics": i.to_dict(), "image_size_px": [i.width, i.height]}
+            if self.camera.camera2flange is not None:
+                out["camera"]["camera2flange"] = self.camera.camera2flange
+        if self.delays is not None:
+            out["delays"] = {"loop_s": self.delays.loop_s, "command_s": self.delays.command_s}
+        if self.provenance:
+            out["provenance"] = {k: v.to_dict() for k, v in self.provenance.items()}
+        if self.truth:
+            out["truth"] = True
         return out
 
     def save(self, path: str | Path) -> Path:
@@ -205,7 +337,19 @@ class Cell:
                 viewpoints = np.asarray(f.scanner.viewpoints_in_scanner, dtype=float)
         rng = f.working_range_x_mm
         rng = None if rng is None else (float(rng[0]), float(rng[1]))
-        return cls(s2r, belt, noise, viewpoints, f.robot, rng, f.name)
+        camera = None
+        if f.camera is not None:
+            i, (w, h) = f.camera.intrinsics, f.camera.image_size_px
+            intr = Intrinsics(i.fx, i.fy, i.cx, i.cy, tuple(i.dist), int(w), int(h))
+            c2f = f.camera.camera2flange
+            if c2f is not None:
+                c2f = check_transform(c2f, f"{what}.camera.camera2flange", rigid=True)
+            camera = CameraCalibration(intr, c2f)
+        delays = None if f.delays is None else Delays(f.delays.loop_s, f.delays.command_s)
+        prov = {k: Provenance(v.kind, v.procedure, v.n, v.std) for k, v in f.provenance.items()}
+        return cls(
+            s2r, belt, noise, viewpoints, f.robot, rng, f.name, camera, delays, prov, f.truth
+        )
 
     @classmethod
     def load(cls, path: str | Path) -> Cell:

@@ -414,25 +414,31 @@ def area_mm2(m: MarkMeasurement, scale_mm_per_px: float, method: str = "paper") 
 class MarkMeter:
     """How a method measures the mark in an inspection image: the paper's threshold count at
     its fixed scale (``paper.IMAGE_SCALE_MM_PER_PX``), or the improved sub-pixel analysis at
-    the scale the intrinsics give at the stand-off."""
+    the scale the intrinsics give at the stand-off, on the image with the lens's distortion
+    taken out by the calibrated model."""
 
     method: str  # "paper" | "improved"
     scale: float  # mm per pixel
     face_mm: tuple[float, float] | None  # the plate face's size, for the improved analysis
+    intrinsics: object | None = None  # the calibrated lens (improved)
 
     @classmethod
     def of(cls, method: str, intrinsics, standoff_mm: float, part) -> MarkMeter:
         if method == "paper":
-            scale = paper.IMAGE_SCALE_MM_PER_PX
-        else:
-            scale = intrinsics.scale_mm_per_px(standoff_mm)
-        face = tuple(part.mark["face_size_mm"]) if part.mark else None
-        return cls(method, scale, face)
+            return cls(method, paper.IMAGE_SCALE_MM_PER_PX, _face(part))
+        return cls(method, intrinsics.scale_mm_per_px(standoff_mm), _face(part), intrinsics)
 
     def __call__(self, image: np.ndarray) -> tuple[np.ndarray, float]:
         """The mark's centre (px) and area (mm^2, NaN when it is not found)."""
+        i = self.intrinsics
+        if i is not None and i.dist and np.any(i.dist):
+            image = cv2.undistort(image, i.K(), i.distortion())
         m = measure_mark(image, self.method, self.face_mm)
         return m.center_px, (area_mm2(m, self.scale, self.method) if m.found else float("nan"))
+
+
+def _face(part) -> tuple[float, float] | None:
+    return tuple(part.mark["face_size_mm"]) if part.mark else None
 
 
 def statistics(values: np.ndarray, worst: str = "max") -> dict[str, float]:

@@ -23,27 +23,8 @@ from typing import Protocol
 
 import numpy as np
 
-from iiir.inspect.cell import Cell
+from iiir.inspect.cell import Cell, Intrinsics
 from iiir.parts.library import Part
-
-
-@dataclass(frozen=True)
-class Intrinsics:
-    """A camera's calibrated intrinsics (pixels), as a camera calibration returns them."""
-
-    focal_px: float
-    cx: float
-    cy: float
-    width: int
-    height: int
-    source: str = "calibration"
-
-    def K(self) -> np.ndarray:
-        return np.array([[self.focal_px, 0.0, self.cx], [0.0, self.focal_px, self.cy], [0, 0, 1.0]])
-
-    def scale_mm_per_px(self, distance_mm: float) -> float:
-        """The image scale of a fronto-parallel plane at this distance."""
-        return float(distance_mm) / self.focal_px
 
 
 @dataclass(frozen=True)
@@ -140,7 +121,7 @@ class Knowledge:
     scan_points: np.ndarray  # the scan, in the scanner frame (mm)
     calibration_pairs: tuple[np.ndarray, np.ndarray]  # (p_in_robot, q_in_scanner), measured
     cell: Cell  # belt, scanner, robot; its scanner2robot is the cell's standing calibration
-    intrinsics: Intrinsics
+    intrinsics: Intrinsics | None  # calibrated; None where the cell knows none
     rate_hz: float  # the camera's frame rate and the controller's
     image_interval_s: float  # how often an inspection image is taken
     seed: int = 0  # the method's own random choices (registration)

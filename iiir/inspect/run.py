@@ -305,6 +305,11 @@ class Inspector:
         self.choice = MethodChoice.of(method)
         if knowledge.cell.robot is None:  # no default arm: the twin's is not the user's
             raise ValueError("no robot: the cell description names none")
+        cam = knowledge.cell.camera
+        if cam is None or cam.camera2flange is None:
+            raise ValueError("the cell description gives no camera2flange (a hand-eye result)")
+        if self.choice.measurement == "improved" and knowledge.intrinsics is None:
+            raise ValueError("the improved method needs the camera's calibrated intrinsics")
         self._extra = {"seed": knowledge.seed, "part": knowledge.part.name}
         self._run: InspectionRun | None = None
         self._servo: VisualServo | None = None
@@ -317,7 +322,7 @@ class Inspector:
         """Plan the inspection; the commands that start the cell (none: no inspection)."""
         knowledge, method, choice = self.knowledge, self.method, self.choice
         part, extra = knowledge.part, self._extra
-        robot = Robot(knowledge.cell.robot)
+        robot = Robot(knowledge.cell.robot, camera2flange=knowledge.cell.camera.camera2flange)
         cell = _calibrated_cell(knowledge, choice.calibration)
         known_pose = knowledge.oracle.get("model2scanner")  # a study that isolates later stages
         normal = "model" if known_pose is not None else choice.normal

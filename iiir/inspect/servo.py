@@ -209,7 +209,7 @@ class VisualServo:
         m = measure_centre(frame.image)
         if m is None:
             return None
-        centre_px = m + np.asarray(frame.origin_px, float)
+        centre_px = self.intrinsics.undistort_points(m + np.asarray(frame.origin_px, float))[0]
         principal = np.array([self.intrinsics.cx, self.intrinsics.cy])
         seen = (centre_px - principal) * self.scale_mm_per_px  # the mark in the image plane (mm)
         if tick < self._close_at:

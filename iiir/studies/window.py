@@ -75,13 +75,16 @@ def window_medians(rows: np.ndarray) -> list[list[float]]:
     ]
 
 
-def follow_window(robot, plan, speed: float, rate_hz: float = paper.CAMERA_FPS):
-    """The camera following the plan's target through the robot's window at ``rate_hz``:
-    (times, camera poses in R, the trajectory IK, joint speeds)."""
+def follow_window(robot, plan, speed: float | None = None, rate_hz: float = paper.CAMERA_FPS):
+    """The camera following the plan's target through the robot's window at ``rate_hz``, along
+    the plan's belt direction at its speed (or ``speed``): (times, camera poses in R, the
+    trajectory IK, joint speeds)."""
     from iiir.inspect.timing import carried_poses
 
+    v = plan.speed_mm_s if speed is None else speed
     tt = np.arange(plan.robot.t1, plan.robot.t2, 1 / rate_hz)
-    return follow_path(robot, tt, carried_poses(plan.target.camera2robot(), tt, speed), rate_hz)
+    start = plan.target.camera2robot(plan.direction)
+    return follow_path(robot, tt, carried_poses(start, tt, v, plan.direction), rate_hz)
 
 
 def follow_path(robot, times_s, path, rate_hz: float):

@@ -32,26 +32,31 @@ PLATE_GRAY, MARK_GRAY, BACKGROUND_GRAY = 210.0, 35.0, 90.0
 
 @dataclass(frozen=True)
 class CameraModel:
-    """Intrinsics and sensor of the inspection camera (OpenCV camera axes).
+    """Intrinsics and sensor of the inspection camera (OpenCV camera axes): the twin's truth.
 
-    ``focal_px`` defaults to stand-off / scale, so a fronto-parallel plane at
-    ``standoff_mm`` images at ``scale_mm_per_px``; ``focal_error`` makes the
-    real lens differ from that nominal value (relative), which the paper's
-    measurements do not know about.
+    The datasheet's focal length is stand-off / scale, so that a fronto-parallel
+    plane at ``standoff_mm`` images at ``scale_mm_per_px``, and its principal point
+    is the image's centre, with no distortion. The real lens differs from that, as a
+    real one does, by what only a camera calibration measures: ``focal_error``
+    (relative, along x), ``fy_ratio`` (fy / fx), ``principal_offset_px`` and the
+    radial distortion ``distortion_k1``, ``distortion_k2`` (OpenCV's model).
     """
 
     width: int = 640
     height: int = 480
     standoff_mm: float = 250.0
     scale_mm_per_px: float = paper.IMAGE_SCALE_MM_PER_PX
-    focal_error: float = 0.0
+    focal_error: float = -0.0011
+    fy_ratio: float = 1.0021
+    principal_offset_px: tuple[float, float] = (2.6, -1.8)
     fps: float = paper.CAMERA_FPS
     exposure_s: float = 0.002
     #: from the middle of the exposure until the image is read out and analysed
     readout_s: float = 0.010
     psf_sigma_px: float = 0.7
     noise_gray: float = 2.0
-    distortion_k1: float = 0.0
+    distortion_k1: float = -0.042
+    distortion_k2: float = 0.011
     supersample: int = 3
     blur_substeps: int = 5
 
@@ -61,34 +66,47 @@ class CameraModel:
 
     @property
     def focal_px(self) -> float:
-        """The real focal length in pixels."""
+        """The real focal length along x in pixels."""
         return self.nominal_focal_px * (1.0 + self.focal_error)
+
+    @property
+    def distortion(self) -> np.ndarray:
+        return np.array([self.distortion_k1, self.distortion_k2, 0.0, 0.0, 0.0])
 
     def K(self, supersample: int = 1) -> np.ndarray:
         """The real intrinsic matrix (pixel centres at integers), optionally supersampled."""
         s = supersample
-        f = self.focal_px * s
-        cx = (self.width * s - 1) / 2.0
-        cy = (self.height * s - 1) / 2.0
-        return np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+        fx, fy = self.focal_px * s, self.focal_px * self.fy_ratio * s
+        cx = (self.width * s - 1) / 2.0 + self.principal_offset_px[0] * s
+        cy = (self.height * s - 1) / 2.0 + self.principal_offset_px[1] * s
+        return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
-    def ideal(self) -> CameraModel:
-        """The same camera without blur, noise, distortion or focal error (for tests)."""
-        return replace(self, focal_error=0.0, psf_sigma_px=0.0, noise_gray=0.0, distortion_k1=0.0)
-
-    def calibrated(self, rng: np.random.Generator, rel_std: float = 5e-4):
-        """What a camera calibration would report: the real focal length to ``rel_std``, the
-        principal point to 0.2 px (:class:`iiir.inspect.messages.Intrinsics`)."""
-        from iiir.inspect.messages import Intrinsics
+    def intrinsics(self):
+        """The true intrinsics (:class:`iiir.inspect.cell.Intrinsics`), for a truth cell."""
+        from iiir.inspect.cell import Intrinsics
 
         K = self.K()
         return Intrinsics(
-            focal_px=float(self.focal_px * (1.0 + rng.normal(0.0, rel_std))),
-            cx=float(K[0, 2] + rng.normal(0.0, 0.2)),
-            cy=float(K[1, 2] + rng.normal(0.0, 0.2)),
-            width=self.width,
-            height=self.height,
-            source=f"camera calibration (focal to {rel_std:.1e}, principal point to 0.2 px)",
+            float(K[0, 0]),
+            float(K[1, 1]),
+            float(K[0, 2]),
+            float(K[1, 2]),
+            tuple(float(x) for x in self.distortion),
+            self.width,
+            self.height,
+        )
+
+    def ideal(self) -> CameraModel:
+        """A camera as its datasheet says, without blur, noise or distortion (for tests)."""
+        return replace(
+            self,
+            focal_error=0.0,
+            fy_ratio=1.0,
+            principal_offset_px=(0.0, 0.0),
+            psf_sigma_px=0.0,
+            noise_gray=0.0,
+            distortion_k1=0.0,
+            distortion_k2=0.0,
         )
 
 
@@ -258,8 +276,8 @@ def render(
     img = _lit(img, on_face, lighting, camera, u0, v0, rng)
     if camera.psf_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), camera.psf_sigma_px)
-    if camera.distortion_k1:
-        img = _distort(img, camera, lighting.belt_gray)
+    if camera.distortion_k1 or camera.distortion_k2:
+        img = _distort(img, camera, lighting.belt_gray, roi)
     if camera.noise_gray > 0:
         rng = rng or np.random.default_rng(0)
         img = img + rng.normal(0.0, camera.noise_gray, img.shape).astype(np.float32)
@@ -304,17 +322,27 @@ def _centre(face: PlateFace, model2cam: np.ndarray) -> np.ndarray:
     return model2cam[:3, :3] @ face.center_mm + model2cam[:3, 3]
 
 
-def _distort(img: np.ndarray, camera: CameraModel, border: float = BACKGROUND_GRAY) -> np.ndarray:
-    """Apply radial distortion k1 (OpenCV's model) by remapping the undistorted image."""
+def _distort(
+    img: np.ndarray, camera: CameraModel, border: float = BACKGROUND_GRAY, roi=None
+) -> np.ndarray:
+    """Apply the lens's radial distortion (OpenCV's model) by remapping the undistorted image:
+    each sensor pixel shows the point of the ideal image that the lens bends onto it. A
+    region of interest's pixels are sensor pixels from its origin on (the distortion centred
+    on the principal point, not on the region)."""
+    maps = _distortion_maps(camera, roi)
+    return cv2.remap(img, *maps, cv2.INTER_LINEAR, borderValue=border)
+
+
+@functools.lru_cache(maxsize=8)
+def _distortion_maps(camera: CameraModel, roi) -> tuple[np.ndarray, np.ndarray]:
     K = camera.K()
-    h, w = img.shape
-    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    u0, v0, w, h = roi if roi is not None else (0, 0, camera.width, camera.height)
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32) + u0, np.arange(h, dtype=np.float32) + v0)
     pts = np.stack([u.ravel(), v.ravel()], axis=1)[:, None, :]
-    # for each distorted pixel, the undistorted point it shows
-    und = cv2.undistortPoints(pts, K, np.array([camera.distortion_k1, 0, 0, 0]), P=K)
-    mx = und[:, 0, 0].reshape(h, w).astype(np.float32)
-    my = und[:, 0, 1].reshape(h, w).astype(np.float32)
-    return cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderValue=border)
+    und = cv2.undistortPoints(pts, K, camera.distortion, P=K)  # the ideal point each shows
+    mx = (und[:, 0, 0].reshape(h, w) - u0).astype(np.float32)
+    my = (und[:, 0, 1].reshape(h, w) - v0).astype(np.float32)
+    return mx, my
 
 
 def project_point(camera: CameraModel, point_in_camera: np.ndarray) -> np.ndarray:
@@ -326,3 +354,56 @@ def project_point(camera: CameraModel, point_in_camera: np.ndarray) -> np.ndarra
 def model2camera(camera2robot: np.ndarray, model2robot: np.ndarray) -> np.ndarray:
     """The part's pose in the camera frame."""
     return invert_transform(camera2robot) @ model2robot
+
+
+def checkerboard_texture(
+    columns: int, rows: int, square_mm: float, px_per_mm: float = TEXTURE_PX_PER_MM
+) -> tuple[np.ndarray, np.ndarray]:
+    """A printed checkerboard of ``columns`` x ``rows`` inner corners, with one square of
+    white margin: (the float32 texture, the target frame's point (mm) that the texture's
+    pixel (0, 0) shows). The target frame's origin is the first inner corner."""
+    sq = int(round(square_mm * px_per_mm))
+    nx, ny = columns + 1, rows + 1  # squares
+    tex = np.full(((ny + 2) * sq, (nx + 2) * sq), PLATE_GRAY, np.float32)
+    for j in range(ny):
+        for i in range(nx):
+            if (i + j) % 2 == 0:
+                tex[(j + 1) * sq : (j + 2) * sq, (i + 1) * sq : (i + 2) * sq] = MARK_GRAY
+    s = 1.0 / px_per_mm
+    return tex, np.array([-2 * square_mm + s / 2, -2 * square_mm + s / 2, 0.0])
+
+
+def render_texture(
+    camera: CameraModel,
+    texture: np.ndarray,
+    origin_mm: np.ndarray,
+    target2camera: np.ndarray,
+    rng: np.random.Generator | None = None,
+    px_per_mm: float = TEXTURE_PX_PER_MM,
+    background: float = BACKGROUND_GRAY,
+) -> np.ndarray:
+    """An 8-bit image of a flat printed target (its texture, the target frame's point its
+    pixel (0, 0) shows) at a pose in the camera frame, still: supersampled, blurred by the
+    lens, distorted, with the sensor's noise."""
+    s = camera.supersample
+    R, t = target2camera[:3, :3], target2camera[:3, 3]
+    step = 1.0 / px_per_mm
+    A = np.column_stack([R[:, 0] * step, R[:, 1] * step, R @ origin_mm + t])
+    H = camera.K(s) @ A
+    big = cv2.warpPerspective(
+        texture,
+        H,
+        (camera.width * s, camera.height * s),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=background,
+    )
+    img = cv2.resize(big, (camera.width, camera.height), interpolation=cv2.INTER_AREA)
+    if camera.psf_sigma_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), camera.psf_sigma_px)
+    if camera.distortion_k1 or camera.distortion_k2:
+        img = _distort(img, camera, background)
+    if camera.noise_gray > 0:
+        rng = rng or np.random.default_rng(0)
+        img = img + rng.normal(0.0, camera.noise_gray, img.shape).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)

@@ -1,40 +1,20 @@
-"""The twin's own cell description, and a scanner twin laid out as a cell says."""
+"""The twin's cell as a method is told it, and a scanner twin laid out as a cell says."""
 
 from __future__ import annotations
 
-import numpy as np
-
-from iiir.config import DATASETS_DIR
-from iiir.inspect.calibration import calibrate, read_pairs
-from iiir.inspect.cell import Belt, Cell, rigid_near
-from iiir.twin import scene
+from iiir.inspect.cell import Cell, rigid_near
 from iiir.twin.scanner import ScannerModel
 
 
 def twin_cell() -> Cell:
-    """The twin cell as a real one would describe itself: scanner2robot is the result of
-    the bundled calibration run (``datasets/calibration``, the noise-weighted fit), not the
-    twin's true mounting; the belt is where the twin's belt is built (a cell's belt is laid
-    out in robot coordinates); the scanner's noise model and cameras are its data sheet's."""
-    p, q = read_pairs(DATASETS_DIR / "calibration" / "pairs_n100_seed0.csv")
-    cal = calibrate(p, q, "weighted", n_boot=0, folds=0)
-    scanner = ScannerModel()
-    # where parts lie: 50 mm above the belt, straight below the scanner
-    depth = scene.SCANNER_ORIGIN_IN_ROBOT[2] - scene.BELT_HEIGHT_MM - 50.0
-    return Cell(
-        scanner2robot=cal.scanner2robot,
-        belt=Belt(
-            scene.BELT_ORIGIN_IN_ROBOT.copy(),
-            np.array([0.0, 0.0, 1.0]),
-            scene.BELT_DIRECTION / np.linalg.norm(scene.BELT_DIRECTION),
-            scene.BELT_SPEED_MM_S,
-        ),
-        noise_mm=scanner.noise_at(np.array([depth]))[0],
-        viewpoints_in_scanner=scanner.camera_centres(),
-        robot="abb_irb2400",
-        working_range_x_mm=scene.WORKING_RANGE_X_MM,
-        name="iiir twin (scanner2robot: the bundled calibration run, weighted fit)",
-    )
+    """The twin's cell as commissioning measured it (the bundled
+    :data:`iiir.twin.commission.COMMISSIONED_CELL`): scanner2robot from the probe touches,
+    the belt from its marker, the scanner's noise from a flat plate, the camera's lens and
+    its place on the flange from a target, the delays from a commanded motion; each value
+    with its provenance. Never the twin's truth (:func:`iiir.twin.commission.truth_cell`)."""
+    from iiir.twin.commission import commissioned_cell
+
+    return commissioned_cell()
 
 
 def scanner_for(cell: Cell) -> ScannerModel:

@@ -26,10 +26,10 @@ construction and checks that nothing a method returns changes.
 from __future__ import annotations
 
 import copy
+import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from iiir import paper
 from iiir.frames import make_transform
@@ -37,11 +37,10 @@ from iiir.inspect.cell import Cell
 from iiir.inspect.measure import table2
 from iiir.inspect.messages import Frame, Knowledge, Tick
 from iiir.inspect.run import InspectionRun, inspect_part
-from iiir.kinematics.robot import Robot
 from iiir.parts.library import Part
+from iiir.twin import scene
 from iiir.twin.calibration import CalibrationTwin
 from iiir.twin.camera import CameraModel, Lighting, PlateFace, model2camera, render
-from iiir.twin.cell import scanner_for, twin_cell
 from iiir.twin.motion import ErrorModel, belt_displacement, quantise
 from iiir.twin.scanner import ScannerModel, scan_part
 
@@ -65,8 +64,43 @@ class _Truth:
     lighting: Lighting
 
 
+@functools.lru_cache(maxsize=8)
+def true_loop_delay(latency_s: float, servo_tau_s: float) -> dict[str, float]:
+    """The loop's delay as the link's own dynamics have it: a doublet of commands through the
+    latency, the controller's interpolation and the servo's lag, fitted noise-free by the same
+    model the methods identify (dead time, first-order lag; 0.1 ms grid)."""
+    from iiir.inspect.servo import identify_delay
+
+    dt = 1.0 / RATE_HZ
+    times = np.arange(0.0, 2.4, dt)
+    u = np.zeros(len(times))
+    n = int(round(0.15 * RATE_HZ))
+    for k0 in (int(0.3 * RATE_HZ), int(1.0 * RATE_HZ), int(1.7 * RATE_HZ)):
+        u[k0 : k0 + n], u[k0 + n : k0 + 2 * n] = 0.5, -0.5
+    a = np.exp(-dt / servo_tau_s) if servo_tau_s > 0 else 0.0
+
+    def delayed(t):
+        idx = (t - latency_s - times[0]) * RATE_HZ
+        i = int(np.clip(np.floor(idx), 0, len(times) - 1))
+        f = float(np.clip(idx - i, 0.0, 1.0)) if i < len(times) - 1 else 0.0
+        return u[i] * (1 - f) + u[min(i + 1, len(times) - 1)] * f
+
+    q = np.zeros(len(times))
+    q[0] = delayed(times[0])
+    for k in range(1, len(times)):
+        q[k] = a * q[k - 1] + (1 - a) * delayed(times[k - 1])
+    grid = np.arange(0.0, 0.1, 0.0001)
+    fit = identify_delay(times, u, times[1:-1], -q[1:-1], grid, np.arange(0.0, 0.05, 0.0001))
+    return {"dead_time": fit.dead_time_s, "lag": fit.lag_s, "total": fit.dead_time_s + fit.lag_s}
+
+
 class InspectionTwin:
     """One part on the twin's belt, scanned, with a cell that can follow and image it.
+
+    The twin lays itself out by its own truth (:mod:`iiir.twin.scene`, the error model, the
+    camera's true lens, the camera's true place on the flange); the method is told what
+    ``cell`` says, by default the twin's commissioned description
+    (:func:`iiir.twin.commission.commissioned_cell`), never the truth.
 
     Parameters
     ----------
@@ -75,9 +109,9 @@ class InspectionTwin:
         motion, the arm's offsets and every image's noise
     errors : the error sources (:class:`iiir.twin.motion.ErrorModel`)
     lighting : the light and the belt around the part (:class:`iiir.twin.camera.Lighting`)
-    camera : the camera's true model (its focal error included)
-    robot : the arm (its nominal model; the real one adds the joint offsets)
-    cell : lay the twin out as this cell description says (default: the twin's own)
+    camera : the camera's true model (its lens off its datasheet)
+    robot : the arm's name (its real one adds the joint offsets and the true camera tool)
+    cell : what the method is told of the cell (default: the commissioned description)
     """
 
     def __init__(
@@ -87,37 +121,35 @@ class InspectionTwin:
         errors: ErrorModel | None = None,
         lighting: Lighting | None = None,
         camera: CameraModel | None = None,
-        robot: Robot | None = None,
+        robot: str | None = None,
         cell: Cell | None = None,
     ):
+        from iiir.twin.commission import commissioned_cell, true_belt, true_robot
+
         self.part, self.seed = part, seed
         self.errors = errors or ErrorModel()
         self.lighting = lighting or Lighting()
         self.camera = camera or CameraModel(standoff_mm=part.standoff_mm)
-        self.robot = robot or Robot()
+        self.robot = true_robot(robot or "abb_irb2400")
         self.face = PlateFace.from_part(part)
-        layout = cell or twin_cell()
-        self.scanner = ScannerModel() if cell is None else scanner_for(cell)
+        self.scanner = ScannerModel()
         self.scan = scan_part(part, seed=seed, scanner=self.scanner)
         rng = np.random.default_rng(seed)
         cal_twin = CalibrationTwin(scanner2robot=self.scanner.scanner2robot)
         p, q, _ = cal_twin.simulate(100, seed=seed + 1)
         self.pairs = (p, q)
-        self.intrinsics = self.camera.calibrated(np.random.default_rng(seed + 3))
-        belt = layout.belt
-        turn = Rotation.from_rotvec(
-            np.radians(self.errors.belt_direction_deg) * belt.normal_in_robot
-        )
+        belt = true_belt(self.errors)
         grid = np.arange(0.0, 400.0, 0.005)
         belt_s = belt_displacement(
-            grid, belt.speed_mm_s, self.errors, np.random.default_rng(seed + 7)
+            grid, scene.BELT_SPEED_MM_S, self.errors, np.random.default_rng(seed + 7)
         )
-        self.cell = replace(layout, robot=self.robot.name)
+        known = cell if cell is not None else commissioned_cell()
+        self.cell = replace(known, robot=self.robot.name)
         self._truth = _Truth(
             scanner2robot=self.scanner.scanner2robot.copy(),
             model2belt=self.scan.model2belt.copy(),
             belt0=self.scanner.belt2robot.copy(),
-            direction=turn.apply(belt.direction_in_robot),
+            direction=belt.direction_in_robot.copy(),
             belt_grid=grid,
             belt_s=belt_s,
             joint_offsets=np.radians(self.errors.joint_offset_deg)
@@ -142,7 +174,7 @@ class InspectionTwin:
             scan_points=self.scan.points_in_scanner.copy(),
             calibration_pairs=(self.pairs[0].copy(), self.pairs[1].copy()),
             cell=self.cell,
-            intrinsics=self.intrinsics,
+            intrinsics=None if self.cell.camera is None else self.cell.camera.intrinsics,
             rate_hz=RATE_HZ,
             image_interval_s=0.5,
             seed=self.seed,
@@ -161,13 +193,8 @@ class InspectionTwin:
         out = {
             "errors": dict(tr.errors.__dict__),
             "lighting": dict(tr.lighting.__dict__),
-            # the controller interpolates between its 60 Hz set points: a step of the command
-            # reaches the arm as a ramp over one tick, centred half a tick after the latency
-            "loop_delay_true_s": {
-                "dead_time": tr.errors.latency_s + 0.5 / RATE_HZ,
-                "lag": tr.errors.servo_tau_s,
-                "total": tr.errors.latency_s + 0.5 / RATE_HZ + tr.errors.servo_tau_s,
-            },
+            # the link's own response, fitted noise-free by the model the methods identify
+            "loop_delay_true_s": true_loop_delay(tr.errors.latency_s, tr.errors.servo_tau_s),
         }
         link = getattr(self, "_link", None)
         if link is not None and len(link._true_mark) >= 2:
@@ -287,7 +314,7 @@ def run_inspection(
     method: str = "paper",
     errors=None,
     lighting=None,
-    robot: Robot | None = None,
+    robot: str | None = None,
     camera=None,
     max_images: int | None = None,
     progress: bool = False,

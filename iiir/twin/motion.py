@@ -68,7 +68,7 @@ class ErrorModel:
     Where the magnitudes come from. Derived: the calibration (a simulated
     N = 100 experiment with Table 1's scanner noise) and the registration
     (the twin scan with the same noise). Physical reasoning: belt tracking
-    within 0.2 deg; a 0.2 % mean speed error of the drive; 20 ms command
+    within 0.2 deg; a 0.2 % mean speed error of the drive; a 17.3 ms command
     latency and an 8 ms servo time constant (a position-controlled industrial
     arm); 20-bit encoders per joint revolution; 1 ms image time stamps; 0.01
     deg joint zero offsets (an uncalibrated arm's). Fitted: the belt's speed
@@ -83,7 +83,7 @@ class ErrorModel:
     belt_speed_fluctuation: float = 0.0175
     belt_correlation_s: float = 0.5
     belt_direction_deg: float = 0.2
-    latency_s: float = 0.02
+    latency_s: float = 0.0173
     servo_tau_s: float = 0.008
     encoder_counts: float | None = 2**20
     timing_jitter_s: float = 0.001
@@ -111,7 +111,7 @@ ERROR_SOURCES: dict[str, tuple[str, ...]] = {
     "registration": ("registration",),  # derived: the twin scan and the registration
     "belt_speed": ("belt_speed_bias", "belt_speed_fluctuation", "belt_correlation_s"),  # fitted
     "belt_direction": ("belt_direction_deg",),  # physical: a belt tracking to 0.2 deg
-    "latency_and_servo": ("latency_s", "servo_tau_s"),  # physical: 20 ms, 8 ms
+    "latency_and_servo": ("latency_s", "servo_tau_s"),  # physical: 17.3 ms, 8 ms
     "encoders": ("encoder_counts",),  # physical: 20-bit per joint revolution
     "timing_jitter": ("timing_jitter_s",),  # physical: 1 ms time stamps
     "joint_offsets": ("joint_offset_deg",),  # physical: 0.01 deg zero offsets

@@ -54,6 +54,13 @@ def belt2robot(
     return make_transform(np.eye(3), BELT_ORIGIN_IN_ROBOT + speed_mm_s * t * d / np.linalg.norm(d))
 
 
+#: Where the inspection camera really sits on the flange: the design's 100 mm out along the
+#: flange's Z (``iiir.kinematics.robot.DEFAULT_CAMERA2FLANGE``), off by what a bracket's
+#: tolerances and a camera's mounting leave (about a millimetre, a few tenths of a degree).
+TRUE_CAMERA2FLANGE = make_transform(
+    Rotation.from_euler("xyz", [0.31, -0.22, 0.46], degrees=True), [0.9, -1.4, 101.7]
+)
+
 #: Per-axis scanner noise in S (mm) chosen so that the LSA residuals land on
 #: Table 1: sigma = Table-1 std * sqrt(N / (N - 4)) (an affine row fit leaves
 #: N - 4 degrees of freedom), i.e. 0.9844, 0.8312, 1.9227 -> 1.005, 0.848,

@@ -30,8 +30,9 @@ OTHER = {
 
 
 def test_the_twin_cell_knows_its_calibration_not_the_truth():
-    """The twin's cell description carries the bundled calibration's result: its belt frame
-    is within the calibration's error (about half a millimetre) of the true one, not equal."""
+    """The twin's cell description is the commissioned one: its belt frame is within the
+    commissioning's errors (about a millimetre, a tenth of a degree) of the true one, not
+    equal to it."""
     cell = twin_cell()
     truth = twin_belt2scanner(ScannerModel())
     diff = invert_transform(truth) @ cell.belt2scanner()

@@ -15,6 +15,7 @@ from iiir.parts.library import load_part
 from iiir.twin import scene
 from iiir.twin.camera import CameraModel, Lighting, PlateFace, model2camera, project_point, render
 from iiir.twin.cell import twin_cell
+from iiir.twin.commission import truth_cell
 from iiir.twin.inspection import run_inspection
 from iiir.twin.motion import ErrorModel, belt_displacement, quantise, servo_response
 
@@ -38,7 +39,9 @@ def face_on(plate):
 
 def test_the_camera_scale_is_the_papers_at_the_standoff(plate, face_on):
     m2r, cam = face_on
-    cm = CameraModel(standoff_mm=plate.standoff_mm)
+    real = CameraModel(standoff_mm=plate.standoff_mm)
+    cm = real.ideal()  # the datasheet's camera: the real lens differs from it
+    assert abs(real.focal_px / cm.focal_px - 1) > 5e-4 and real.distortion_k1 != 0
     face = PlateFace.from_part(plate)
     mc = model2camera(cam, m2r)
     centre = mc[:3, :3] @ face.center_mm + mc[:3, 3]
@@ -79,7 +82,9 @@ def test_mark_centre_and_area_on_rendered_images_of_known_truth(plate, face_on, 
     centroid, alike in every image) and its area within 0.25 % of the truth; the blur's
     inward shift of a dark disc's edge, sigma^2 / 2R, is 0.02 % here."""
     m2r, cam = face_on
-    cm = CameraModel(standoff_mm=plate.standoff_mm)
+    real = CameraModel(standoff_mm=plate.standoff_mm)
+    cm = real.ideal()  # the datasheet's camera: the real lens differs from it
+    assert abs(real.focal_px / cm.focal_px - 1) > 5e-4 and real.distortion_k1 != 0
     face = PlateFace.from_part(plate)
     rng = np.random.default_rng(1)
     errs, areas = [], []
@@ -114,7 +119,9 @@ def test_the_papers_area_is_biased_by_the_background_and_the_blur(plate, face_on
 
 def test_the_face_plane_area_ignores_the_standoff_and_a_tilt(plate, face_on):
     m2r, cam = face_on
-    cm = CameraModel(standoff_mm=plate.standoff_mm)
+    real = CameraModel(standoff_mm=plate.standoff_mm)
+    cm = real.ideal()  # the datasheet's camera: the real lens differs from it
+    assert abs(real.focal_px / cm.focal_px - 1) > 5e-4 and real.distortion_k1 != 0
     face = PlateFace.from_part(plate)
     for dz, tilt in ((3.0, 0.0), (-3.0, 0.0), (0.0, 2.0)):
         T = cam @ make_transform(np.eye(3), [0.0, 0.0, dz])
@@ -172,7 +179,12 @@ def test_servo_lag_quantisation_and_belt():
 
 
 def test_every_error_off_means_no_relative_motion(plate):
-    run = run_inspection(plate, seed=3, method="paper", errors=ErrorModel.none(), max_images=6)
+    """No error source and a method told the truth (the oracle cell): the camera follows the
+    mark exactly."""
+    oracle = truth_cell(ErrorModel.none())
+    run = run_inspection(
+        plate, seed=3, method="paper", errors=ErrorModel.none(), max_images=6, cell=oracle
+    )
     assert run.summary["twin"]["true_relative_movement_mm"]["worst"] < 1e-4  # follows exactly
     assert run.summary["relative_movement_mm"]["worst"] < 0.01  # what the images measure: noise
     assert abs(run.summary["area_error_percent"]["average"]) < 2.0
@@ -303,16 +315,15 @@ def test_cli_inspect_twice_gives_byte_identical_summaries(tmp_path):
 
 
 def test_cli_inspect_where_no_inspection_is_possible_exits_1(tmp_path, capsys):
-    """A cell whose robot cannot reach the belt: a status, exit 1, not a bad-input error."""
+    """A cell whose belt, it says, runs at 2 m/s: the part crosses the arm's reach too fast
+    to follow; a status, exit 1, not a bad-input error."""
 
     cell = twin_cell()
-    s2r = cell.scanner2robot.copy()
-    s2r[1, 3] += 4000.0  # the scanner and the belt 4 m to the side of the robot
-    belt = dataclasses.replace(cell.belt, point_in_robot=cell.belt.point_in_robot + [0, 4000, 0])
-    path = dataclasses.replace(cell, scanner2robot=s2r, belt=belt).save(tmp_path / "far.json")
+    belt = dataclasses.replace(cell.belt, speed_mm_s=2000.0)
+    path = dataclasses.replace(cell, belt=belt).save(tmp_path / "fast.json")
     capsys.readouterr()
     argv = ["inspect", "--part", "plate", "--cell", str(path), "--quiet", "--out", str(tmp_path)]
     assert main(argv) == 1
     out = json.loads(capsys.readouterr().out)
-    assert out["status"] == "unreachable" and out["reason"]
-    assert json.loads((tmp_path / "summary.json").read_text())["status"] == "unreachable"
+    assert out["status"] in ("unreachable", "too_late") and out["reason"]
+    assert json.loads((tmp_path / "summary.json").read_text())["status"] == out["status"]

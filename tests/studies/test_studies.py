@@ -104,8 +104,9 @@ def test_follow_window_solves_every_pose_of_the_plan():
     assert len(tt) == len(path) == len(ik.joints) == len(vel)
     np.testing.assert_allclose(np.diff(tt), 0.1)
     assert ik.success.all() and ik.position_error_mm.max() < 1e-3
-    # the camera moves with the belt: 33.8 mm/s along +X
-    np.testing.assert_allclose(np.diff(path[:, 0, 3]), 3.38, atol=1e-9)
+    # the camera moves with the belt: 33.8 mm/s along the belt's measured direction
+    steps = np.diff(path[:, :3, 3], axis=0)
+    np.testing.assert_allclose(steps, np.tile(3.38 * plan.direction, (len(steps), 1)), atol=1e-9)
 
 
 #: The numbered notebooks read as prose and calls: at most 60 code lines each.
