@@ -256,7 +256,6 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from iiir.io import write_json
     from iiir.parts.library import load_part
     from iiir.twin.camera import Lighting
     from iiir.twin.inspection import run_inspection
@@ -275,17 +274,48 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         max_images=args.images,
         progress=not args.quiet,
         cell=load_cell(args.cell),
+        record=_record_path(args.record),
     )
-    if not run.ok:
-        if args.out:
-            from pathlib import Path
+    return _report_run(run, args.out)
 
-            write_json(Path(args.out) / "summary.json", run.summary)
-        emit(run.summary, None)
+
+def _record_path(text: str | None):
+    if text is None:
+        return None
+    if not text.lower().endswith(".mcap"):
+        raise InputError(f"--record must name an .mcap file, got {text}")
+    return text
+
+
+def _report_run(run, out: str | None, extra: dict | None = None) -> int:
+    """An inspection's JSON on stdout and, with ``out``, its files (summary.json, and for a
+    run that inspected, the images and images.csv)."""
+    from pathlib import Path
+
+    if not run.ok:
+        if out:
+            write_json(Path(out) / "summary.json", run.summary)
+        emit({**run.summary, **(extra or {})}, None)
         return EXIT_NOT_OK
-    files = run.save(args.out) if args.out else {}
-    emit({**run.summary, **({"files": files} if files else {})}, None)
+    files = run.save(out) if out else {}
+    emit({**run.summary, **(extra or {}), **({"files": files} if files else {})}, None)
     return EXIT_OK
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    """The logged method run again from the log alone (no twin in this process)."""
+    from iiir.inspect.log import replay
+
+    result = replay(args.log, load_cell(args.cell), args.method)
+    extra = {
+        "replay": {
+            "commands_match": result.commands_match,
+            "first_mismatch_after_tick": result.first_mismatch,
+            "ticks": result.ticks,
+        }
+    }
+    code = _report_run(result.run, args.out, extra)
+    return code if result.commands_match or args.method or args.cell else max(code, EXIT_NOT_OK)
 
 
 def add_commands(sub) -> None:
@@ -489,8 +519,29 @@ def add_commands(sub) -> None:
     p.add_argument(
         "--cell",
         metavar="CELL.json",
-        help="simulate this cell: the twin's scanner mounted at its scanner2robot, its belt",
+        help="what the method is told of the cell (default: the twin's commissioned "
+        "description); the twin keeps its own truth",
     )
     p.add_argument("--out", metavar="DIR", help="write images, images.csv and summary.json here")
+    p.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        help="log every message the method receives and every command it sends (MCAP)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_inspect)
+    p = sub.add_parser(
+        "replay",
+        help="run an inspection's method again from its MCAP log alone",
+        description="Read FILE.mcap (written by iiir inspect --record), run the logged method "
+        "on the logged messages, told the logged cell (or CELL.json), and compare its "
+        "commands with the logged ones. The process imports no part of the twin. Prints the "
+        "summary as iiir inspect does, with replay.commands_match; with --out, writes the same "
+        "files. Exit status 0: inspected with the logged commands; 1: no inspection, or the "
+        "logged method's commands differ; 2: bad input (not a log, a log cut short).",
+    )
+    p.add_argument("log", metavar="FILE.mcap")
+    p.add_argument("--cell", metavar="CELL.json", help="tell the method this cell instead")
+    p.add_argument("--method", choices=INSPECTION_METHODS, help="run another method on the log")
+    p.add_argument("--out", metavar="DIR", help="write images, images.csv and summary.json here")
+    p.set_defaults(func=_cmd_replay)

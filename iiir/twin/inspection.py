@@ -36,7 +36,7 @@ from iiir.frames import make_transform
 from iiir.inspect.cell import Cell
 from iiir.inspect.measure import table2
 from iiir.inspect.messages import Frame, Knowledge, Tick
-from iiir.inspect.run import InspectionRun, inspect_part
+from iiir.inspect.run import InspectionRun, Inspector, inspect_part
 from iiir.parts.library import Part
 from iiir.twin import scene
 from iiir.twin.calibration import CalibrationTwin
@@ -319,6 +319,7 @@ def run_inspection(
     max_images: int | None = None,
     progress: bool = False,
     cell: Cell | None = None,
+    record=None,
 ) -> InspectionRun:
     """One complete simulated inline inspection (Sections 2-4): the twin and a method.
 
@@ -328,9 +329,25 @@ def run_inspection(
     The same seed gives the same scan, calibration data, belt and noise for
     both methods, so they compare on the same run. The summary's ``twin``
     part (the error sources, the true loop delay) is the twin's, for the
-    record; no method read it.
+    record; no method read it. With ``record`` (an ``.mcap`` path) every message the
+    method received and every command it sent is logged (:mod:`iiir.inspect.log`), the
+    twin's side on a truth channel of its own.
     """
     twin = InspectionTwin(part, seed, errors, lighting, camera, robot, cell)
-    run = inspect_part(twin.knowledge(), twin.link(), method, max_images, progress)
-    run.summary["twin"] = twin.report()
+    if record is None:
+        run = inspect_part(twin.knowledge(), twin.link(), method, max_images, progress)
+        run.summary["twin"] = twin.report()
+        return run
+    from iiir.inspect.log import Recorder, drive_recorded
+
+    recorder = Recorder(record)
+    try:
+        inspector = Inspector(twin.knowledge(), method, max_images)
+        run = drive_recorded(inspector, twin.link(), recorder, progress)
+        run.summary["twin"] = twin.report()
+        recorder.truth(run.summary["twin"])
+    except BaseException:
+        recorder.close(keep=False)
+        raise
+    recorder.close()
     return run
