@@ -302,6 +302,13 @@ def _report_run(run, out: str | None, extra: dict | None = None) -> int:
     return EXIT_OK
 
 
+def _cmd_handeye(args: argparse.Namespace) -> int:
+    from iiir.inspect.handeye import calibrate_hand_eye, read_set
+
+    emit(calibrate_hand_eye(read_set(args.folder), args.spacing), args.out)
+    return EXIT_OK
+
+
 def _cmd_replay(args: argparse.Namespace) -> int:
     """The logged method run again from the log alone (no twin in this process)."""
     from iiir.inspect.log import replay
@@ -530,6 +537,21 @@ def add_commands(sub) -> None:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_inspect)
+    p = sub.add_parser(
+        "handeye",
+        help="eye-in-hand calibration from photos of a dot grid and the flange's poses",
+        description="Calibrate a wrist camera from DIR (an industrial_calibration set: "
+        "cal_data.yaml naming pose/image pairs, poses in m with quaternions): the grid found "
+        "and ordered by its large dot, cv2.calibrateCamera, cv2.calibrateHandEye's five "
+        "methods, a joint refinement of the lens, camera2flange and the grid's pose in the "
+        "base, and the grid's consistency. JSON: intrinsics, camera2flange and target2base "
+        "(4x4, mm), photos [{image, used, residual_px}], spread_mm {mean, worst} of the grid's "
+        "centre in the base, OpenCV's five methods beside it, spacing_supported_mm.",
+    )
+    p.add_argument("folder", metavar="DIR")
+    p.add_argument("--spacing", type=float, required=True, metavar="MM", help="dot spacing (mm)")
+    p.add_argument("--out", metavar="handeye.json", help="also write the JSON here")
+    p.set_defaults(func=_cmd_handeye)
     p = sub.add_parser(
         "replay",
         help="run an inspection's method again from its MCAP log alone",
