@@ -5,7 +5,7 @@ The photos and the flange's pose at each come as ROS-Industrial's industrial_cal
 stores them (``cal_data.yaml`` naming each ``pose``/``image`` pair; a pose is x, y, z in m
 and the quaternion qx, qy, qz, qw of the flange in the base). The procedure:
 
-1. each photo's grid found and ordered by its one large dot (:mod:`iiir.pick.dotgrid`);
+1. each photo's grid found and ordered by its one large dot (:mod:`iiir.dotgrid`);
 2. ``cv2.calibrateCamera`` over every photo the grid was found in;
 3. the grid's pose in each photo (``cv2.solvePnP``) and OpenCV's five ``calibrateHandEye``
    methods;
@@ -33,6 +33,7 @@ import yaml
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from iiir import dotgrid
 from iiir.frames import make_transform
 from iiir.inspect.cell import Intrinsics
 from iiir.inspect.commission import (
@@ -44,7 +45,6 @@ from iiir.inspect.commission import (
     spread_mm,
     target_in_robot,
 )
-from iiir.pick import dotgrid
 
 #: A photo is left out when its dots' RMS in the joint fit exceeds this many times the median.
 OUTLIER_RATIO = 2.5

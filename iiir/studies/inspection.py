@@ -16,8 +16,13 @@ from iiir.parts.library import Part
 from iiir.parts.library import load_part as load_part
 from iiir.studies.summary import summary_row
 from iiir.twin.camera import CameraModel, Lighting, PlateFace, model2camera, render
+from iiir.twin.commission import truth_cell
 from iiir.twin.inspection import run_inspection
 from iiir.twin.motion import ERROR_SOURCES, ErrorModel
+
+#: The improved method told the twin's truth instead of its commissioned cell: the oracle
+#: beside the headline, to show what the truth was worth.
+ORACLE = "improved (oracle)"
 
 
 def inspection_runs(
@@ -29,9 +34,10 @@ def inspection_runs(
     max_images: int | None = None,
     keep_images: bool = False,
 ) -> dict[str, list[InspectionRun]]:
-    """Whole simulated inspections, one per seed and method, on the same runs. The images
-    themselves come back only with ``keep_images`` (the studies need the measurements, and
-    the images would be carried back from every worker)."""
+    """Whole simulated inspections, one per seed and method, on the same runs; every method is
+    told the twin's commissioned cell, :data:`ORACLE` (the improved method) its truth. The
+    images themselves come back only with ``keep_images`` (the studies need the
+    measurements, and the images would be carried back from every worker)."""
     seeds = list(seeds)
     tasks = [
         (part, s, m, errors, lighting, max_images, keep_images) for m in methods for s in seeds
@@ -43,8 +49,17 @@ def inspection_runs(
 def _inspection_task(
     part, seed, method, errors, lighting, max_images, keep_images=False
 ) -> InspectionRun:
+    cell = None
+    if method == ORACLE:
+        method, cell = "improved", truth_cell(errors)
     run = run_inspection(
-        part, seed=seed, method=method, errors=errors, lighting=lighting, max_images=max_images
+        part,
+        seed=seed,
+        method=method,
+        errors=errors,
+        lighting=lighting,
+        max_images=max_images,
+        cell=cell,
     )
     return run if keep_images else replace(run, images=[])
 
@@ -247,7 +262,13 @@ def inspection_records(rows: list[list], per: dict[str, np.ndarray], runs: int) 
             r[3],
             r[4],
             (pooled if r[0].endswith("average") else "")
-            + (fitted if r[0].startswith("Absolute relative speed") else ""),
+            + (fitted if r[0].startswith("Absolute relative speed") else "")
+            + (
+                f"; improved told the commissioned cell; told the twin's truth (an oracle): "
+                f"{r[5]:.4f}"
+                if len(r) > 5
+                else ""
+            ),
         )
         for r in rows
     ]

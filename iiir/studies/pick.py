@@ -16,9 +16,10 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
+from iiir import dotgrid
 from iiir.datasets import DOTGRID_DIR
 from iiir.parallel import map_tasks
-from iiir.pick import dotgrid, planar
+from iiir.pick import planar
 from iiir.twin.pickcell import PickErrors, PickTwin, run_pick
 
 SUBSET = (0, 3, 6, 9)

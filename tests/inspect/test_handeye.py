@@ -54,7 +54,7 @@ def test_the_grid_lands_on_one_place_twice_as_well_as_opencvs_best(result):
     c2f = np.array(result["camera2flange"])
     obj = grid_object(SPACING)
     centre = np.r_[obj[:, :2].mean(axis=0), 0.0]
-    from iiir.pick import dotgrid
+    from iiir import dotgrid
 
     grids, flanges = [], []
     for img, F in zip(data.images, data.flange2base, strict=True):

@@ -9,9 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
+from iiir import dotgrid
 from iiir.cli import main
 from iiir.datasets import DOTGRID_DIR
-from iiir.pick import dotgrid, planar
+from iiir.pick import planar
 
 LATTICE = np.stack(np.meshgrid(np.linspace(60, 580, 4), np.linspace(50, 430, 4)), -1).reshape(-1, 2)
 

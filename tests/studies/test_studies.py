@@ -110,7 +110,7 @@ def test_follow_window_solves_every_pose_of_the_plan():
 
 
 #: The numbered notebooks read as prose and calls: at most 60 code lines each.
-THIN = tuple(f"{k:02d}" for k in range(1, 11))  # every numbered notebook
+THIN = tuple(f"{k:02d}" for k in range(1, 12))  # every numbered notebook
 
 
 def test_thin_notebooks_stay_thin():
