@@ -66,11 +66,15 @@ def test_registration_study_on_a_cluster_equals_the_serial_run(cluster, monkeypa
     serial = evaluation.run_study(scans, methods)
     monkeypatch.setenv("IIIR_SCHEDULER", cluster.scheduler_address)
     parallel.close()
-    spread = evaluation.run_study(scans, methods)
+    from distributed import get_task_stream
+
+    with get_task_stream(client=parallel.client()) as stream:
+        spread = evaluation.run_study(scans, methods)
     assert [r["scan"] for r in spread] == [r["scan"] for r in serial]
     _same(serial, spread)
-    # both workers took part
-    assert len(parallel.client().scheduler_info()["workers"]) == 2
+    # both workers ran some of the scans' tasks
+    workers = {t["worker"] for t in stream.data if "_study_task" in str(t.get("key"))}
+    assert len(workers) == 2, workers
 
 
 def test_inspection_runs_on_a_cluster_equal_the_serial_runs(cluster, monkeypatch):

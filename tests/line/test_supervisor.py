@@ -263,9 +263,10 @@ def test_access_needs_a_user_and_only_the_supervisor_may_act(plant):
             await client.disconnect()
 
     for user, password in ((None, None), ("viewer", "wrong"), ("intruder", "x")):
-        with pytest.raises(Exception) as info:  # noqa: PT011 - asyncua raises its own kinds
+        with pytest.raises(ua.UaStatusCodeError) as info:
             asyncio.run(attempt(user, password))
-        assert "Bad" in type(info.value).__name__ or "Bad" in str(info.value)
+        # refused by the server with a Bad status (access denied, identity rejected)
+        assert ua.StatusCode(info.value.code).is_bad(), info.value
     state, called, wrote = asyncio.run(attempt("viewer"))
     assert state == "idle" and not called and not wrote
     _, called, _ = asyncio.run(attempt("supervisor"))

@@ -167,7 +167,9 @@ def test_pick_command_writes_trials_and_summary(tmp_path, capsys):
     ]
     assert main(argv) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["trials"] == 2 and 0 <= summary["picked"] <= 2
+    # the improved pipeline's XY error is a fraction of the cup's half radius (5.5 mm): both picks
+    assert summary["trials"] == 2 and summary["picked"] == 2
+    assert summary["xy_error_mm"]["worst"] < 1.0
     for key in ("xy_error_mm", "z_error_mm"):
         assert set(summary[key]) == {"mean", "std", "worst"}
     lines = (out / "trials.csv").read_text().splitlines()
