@@ -137,12 +137,14 @@ def _cmd_cell(args: argparse.Namespace) -> int:
 
 
 def _cmd_commission(args: argparse.Namespace) -> int:
-    if args.twin != "inspection":
-        raise InputError(f"--twin {args.twin}: only the inspection cell is commissioned here")
+    if args.twin == "pick":
+        from iiir.twin.pickcell import commission_pick_twin
+
+        emit(commission_pick_twin(args.seed).to_dict(), args.out)
+        return EXIT_OK
     from iiir.twin.commission import commission_twin
 
-    cell = commission_twin(args.seed)
-    emit(cell.to_dict(), args.out)
+    emit(commission_twin(args.seed).to_dict(), args.out)
     return EXIT_OK
 
 
@@ -418,10 +420,14 @@ def add_commands(sub) -> None:
         "outputs only: the probe touches (scanner2robot, Eqs. (1)-(5)), a marker on the belt "
         "(plane, direction, speed), a flat plate (the scanner's noise), a checkerboard target "
         "(cv2.calibrateCamera, cv2.calibrateHandEye's five methods, one joint refinement), a "
-        "commanded motion (the delays). Print the cell description with each value's "
-        "provenance {kind, procedure, n, std}.",
+        "commanded motion (the delays); for Kwon et al.'s pick cell, timed moves (the arm's "
+        "move model), touches of the belt (its height), a strobe (the camera's clock), the belt "
+        "encoder. Print the cell description with each value's provenance "
+        "{kind, procedure, n, std}.",
     )
-    p.add_argument("--twin", required=True, choices=("inspection",), help="the twin's cell")
+    p.add_argument(
+        "--twin", required=True, choices=("inspection", "pick"), help="the twin's cell to measure"
+    )
     p.add_argument("--seed", type=int, default=0, help="seeds every measurement")
     p.add_argument("--out", metavar="CELL.json", help="also write the JSON here")
     p.set_defaults(func=_cmd_commission)

@@ -50,13 +50,15 @@ def _cmd_pick(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from iiir.io import write_numeric_csv
-    from iiir.studies.pick import run_pick
+    from iiir.pick.messages import PickCell
+    from iiir.twin.pickcell import run_pick
 
     if not 0 < args.speed <= 200:
         raise InputError(f"--speed must be above 0 and at most 200 mm/s, got {args.speed}")
     if args.trials < 1:
         raise InputError(f"--trials must be at least 1, got {args.trials}")
-    rows, summary = run_pick(args.speed, args.trials, args.method, args.seed)
+    cell = PickCell.load(args.cell) if args.cell else None
+    rows, summary = run_pick(args.speed, args.trials, args.method, args.seed, cell=cell)
     if args.out:
         out = Path(args.out)
         if out.exists() and not out.is_dir():
@@ -105,5 +107,10 @@ def add_commands(sub) -> None:
     p.add_argument("--trials", type=int, default=35)
     p.add_argument("--method", choices=tuple(kwon.PIPELINES), default="paper")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--cell",
+        metavar="PICK.json",
+        help="what the pipeline is told of the cell (default: the twin's commissioned one)",
+    )
     p.add_argument("--out", metavar="DIR")
     p.set_defaults(func=_cmd_pick)

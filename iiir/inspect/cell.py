@@ -52,6 +52,7 @@ from pydantic import Field, model_validator
 
 from iiir.frames import check_transform, invert_transform, make_transform, nearest_rotation
 from iiir.io import FileModel, Matrix4, Positive, Vec3, read_json, validated, write_json
+from iiir.provenance import Provenance
 
 
 class BeltFile(FileModel):
@@ -181,20 +182,6 @@ class Delays:
 
     loop_s: float
     command_s: float
-
-
-@dataclass(frozen=True)
-class Provenance:
-    """Where one value of the cell came from: ``measured`` by a procedure (its number of
-    measurements and its standard uncertainty), an ``input`` we set, or the twin's ``truth``."""
-
-    kind: Literal["measured", "input", "truth"]
-    procedure: str = ""
-    n: int | None = None
-    std: float | list[float] | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "procedure": self.procedure, "n": self.n, "std": self.std}
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ Positions are the quill's end in the robot frame, mm.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -67,6 +68,14 @@ class Scara:
         # the arm lengths from the chain itself: stretched out, and with the elbow square
         self.reach_mm = float(self.fk([0, 0, 0, 0])[0, 0])
         self.l1, self.l2 = (float(v) for v in self.fk([0, np.pi / 2, 0, 0])[0, :2])
+
+    def scaled(self, speed_factors=(1.0,) * 4, acceleration_factors=(1.0,) * 4) -> Scara:
+        """The same arm with each joint's speed and acceleration limits scaled: a real arm's
+        measured limits against its catalogue's."""
+        other = copy.copy(self)
+        other.max_velocity = self.max_velocity * np.asarray(speed_factors, float)
+        other.max_acceleration = self.max_acceleration * np.asarray(acceleration_factors, float)
+        return other
 
     def fk(self, q) -> np.ndarray:
         """(N, 4): the quill's x, y, z (mm) and roll (rad) for joints (N, 4) (Z in mm)."""

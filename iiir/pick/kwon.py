@@ -274,8 +274,9 @@ def _at_height(cal: PickCalibration, belt_xy: np.ndarray, z: float, belt_z: floa
 
 
 @cache
-def _scara(name: str) -> Scara:
-    return Scara(name)
+def _scara(name: str, speed_factors=(1.0,) * 4, acceleration_factors=(1.0,) * 4) -> Scara:
+    """The arm's catalogue model, its arm joints' limits scaled as the cell measured them."""
+    return Scara(name).scaled(speed_factors, acceleration_factors)
 
 
 def _reach_paper(cell: PickCell, target: np.ndarray, percent: int) -> float:
@@ -284,7 +285,8 @@ def _reach_paper(cell: PickCell, target: np.ndarray, percent: int) -> float:
 
 
 def _move_time(cell: PickCell, target: np.ndarray, percent: int) -> float:
-    robot = _scara(cell.robot)
+    """The move's time by the arm's model with the cell's measured limits."""
+    robot = _scara(cell.robot, cell.speed_factors, cell.acceleration_factors)
     return robot.move(robot.ik(cell.home_mm), robot.ik(target), percent).duration
 
 
@@ -358,7 +360,8 @@ class ImprovedPick:
         if touches_border(part_mask(frame.top)):
             return None
         xy, self._h = measure_improved(cal, frame, cell.belt_z_mm, self._h)
-        self._stamps.append(frame.exposed_at)
+        # the camera's stamp on the PC's clock, by the offset the cell measured
+        self._stamps.append(frame.exposed_at - cell.camera_clock_offset_s)
         self._points.append(xy)
         self._heights.append(self._h)
         if len(self._stamps) < IMPROVED_FRAMES:

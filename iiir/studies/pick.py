@@ -20,7 +20,7 @@ from iiir import dotgrid
 from iiir.datasets import DOTGRID_DIR
 from iiir.parallel import map_tasks
 from iiir.pick import planar
-from iiir.twin.pickcell import PickErrors, PickTwin, run_pick
+from iiir.twin.pickcell import PickErrors, PickTwin, run_pick, truth_pick_cell
 
 SUBSET = (0, 3, 6, 9)
 PLANAR_METHODS = ("grid", "affine", "homography", "camera", "camera, no smoothing")
@@ -112,12 +112,27 @@ def planar_table(grids: np.ndarray, spacing: float):
 # --------------------------------------------------------------------------- the twin
 
 
-def pick_runs(speeds=(20.0, 30.0), trials: int = 35, seed: int = 0, errors=None):
-    """{(method, speed): (rows, summary)} for both pipelines at each belt speed; each run (its
-    trials, the cell taught once) is one Dask task (iiir.parallel)."""
+#: The improved pipeline told the pick twin's truth instead of its commissioned cell.
+ORACLE = "improved (oracle)"
+
+
+def _pick_task(speed, trials, method, seed, errors):
+    if method == ORACLE:
+        return run_pick(speed, trials, "improved", seed, errors, cell=truth_pick_cell())
+    return run_pick(speed, trials, method, seed, errors)
+
+
+def pick_runs(
+    speeds=(20.0, 30.0), trials: int = 35, seed: int = 0, errors=None, oracle: bool = False
+):
+    """{(method, speed): (rows, summary)} for both pipelines at each belt speed, told the
+    commissioned pick cell (and, with ``oracle``, the improved one told the truth at the last
+    speed); each run (its trials, the cell taught once) is one Dask task (iiir.parallel)."""
     keys = [(m, float(v)) for m in ("paper", "improved") for v in speeds]
+    if oracle:
+        keys.append((ORACLE, float(speeds[-1])))
     tasks = [(v, trials, m, seed, errors) for m, v in keys]
-    return dict(zip(keys, map_tasks(run_pick, tasks, desc="pick runs"), strict=True))
+    return dict(zip(keys, map_tasks(_pick_task, tasks, desc="pick runs"), strict=True))
 
 
 SOURCES = tuple(f.name for f in dataclasses.fields(PickErrors))
@@ -240,7 +255,13 @@ def pick_records(means, means20, best, runs) -> list[dict]:
                 "0-4 (Fig. 5)",
                 runs[("paper", v)][1]["xy_error_mm"]["mean"],
                 runs[("improved", v)][1]["xy_error_mm"]["mean"],
-                twin_note,
+                twin_note
+                + (
+                    "; improved told the commissioned cell; told the twin's truth (an oracle): "
+                    f"{runs[(ORACLE, v)][1]['xy_error_mm']['mean']:.4f}"
+                    if (ORACLE, v) in runs
+                    else ""
+                ),
             )
             for v in (20.0, 30.0)
         ),

@@ -22,16 +22,30 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from iiir.config import DATASETS_DIR
 from iiir.kinematics.scara import Scara
 from iiir.pick import kwon
+from iiir.pick.commission import PickCommissioningData, TimedMove, commission_pick
 from iiir.pick.messages import PickCell, PickCommand, Teaching, TeachItem, TopFrame
+from iiir.provenance import Provenance
 
-BELT_Z, BELT_Y = -130.0, 190.0  # mm: the belt's surface height and centre line in R
+#: The belt's surface height as the cell's drawing has it, and its centre line in R (mm);
+#: the cameras hang from the frame at the drawing's heights.
+DESIGN_BELT_Z, BELT_Y = -130.0, 190.0
+#: The belt's real surface: 0.6 mm above the drawing's (what a touch of the cup measures).
+BELT_Z = DESIGN_BELT_Z + 0.6
+#: The real arm against its catalogue: each joint's share of its listed speed and of the
+#: acceleration iiir assumes (payload on the quill, the drives' tuning).
+TRUE_SPEED_FACTORS = (0.97, 0.98, 0.91, 0.99)
+TRUE_ACCELERATION_FACTORS = (0.93, 0.95, 0.86, 0.97)
+#: The top camera's clock runs this far ahead of the PC's (s).
+CAMERA_CLOCK_OFFSET_S = 0.0027
 X_CAMERAS = -40.0  # mm: both cameras look at this point of the belt
 TOP_HEIGHT_MM, TOP_LENS_MM = 900.0, 14.4  # the top camera over the belt, and its lens
 CUP_RADIUS_MM = 10.97  # Kwon et al.'s suction adaptor
@@ -101,7 +115,7 @@ def _top_camera(err: PickErrors) -> _Camera:
     down = np.array([[1, 0, 0], [0, -1, 0], [0, 0, -1]], float)
     turn = Rotation.from_euler("zx", [err.misalignment_deg, err.tilt_deg], degrees=True)
     R = down @ turn.as_matrix().T
-    return _Camera(K, dist, R, np.array([X_CAMERAS, BELT_Y + 4.0, BELT_Z + TOP_HEIGHT_MM]))
+    return _Camera(K, dist, R, np.array([X_CAMERAS, BELT_Y + 4.0, DESIGN_BELT_Z + TOP_HEIGHT_MM]))
 
 
 def _side_camera() -> _Camera:
@@ -110,7 +124,8 @@ def _side_camera() -> _Camera:
     # looking across the belt along +y, camera x along R's x, camera y along R's -z
     R = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float)
     tilt = Rotation.from_euler("x", 6.0, degrees=True).as_matrix()  # slightly downward
-    return _Camera(K, np.zeros(5), tilt @ R, np.array([X_CAMERAS, BELT_Y - 320.0, BELT_Z + 80.0]))
+    centre = np.array([X_CAMERAS, BELT_Y - 320.0, DESIGN_BELT_Z + 80.0])
+    return _Camera(K, np.zeros(5), tilt @ R, centre)
 
 
 @dataclass
@@ -190,7 +205,7 @@ class PickTwin:
         err = PickErrors() if errors is None else errors
         rng = np.random.default_rng(seed)
         h = float(rng.choice(PART_HEIGHTS_MM)) if height is None else float(height)
-        self.robot = Scara()
+        self.robot = Scara().scaled(TRUE_SPEED_FACTORS, TRUE_ACCELERATION_FACTORS)
         self._truth = _PickTruth(
             height=h,
             lateral=float(rng.normal(0, err.lateral_mm)),
@@ -219,7 +234,7 @@ class PickTwin:
             top_datasheet=(TOP_LENS_MM / 0.005, 320.0, 240.0),
             # the side camera's: an 8 mm lens on 7.5 um pixels (4.8 x 3.6 mm at 640 x 480)
             side_datasheet=(8.0 / 0.0075, 320.0, 240.0),
-            belt_z_mm=BELT_Z,
+            belt_z_mm=DESIGN_BELT_Z,
             sheet_design_mm=np.array(
                 [[x, y] for y in np.linspace(0.0, 72.0, 4) for x in np.linspace(0.0, 132.0, 4)]
             ),
@@ -305,7 +320,9 @@ class PickTwin:
             top = _render(tr.top, _box_faces(corners, tr.top), BELT_GREY, tr.rng, err.pixel_noise)
             side = _render(tr.side, _box_faces(corners, tr.side), 10, tr.rng, err.pixel_noise)
             delay = err.processing_s + max(0.002, err.network_s + tr.rng.normal(0, err.jitter_s))
-            stamp = t + tr.rng.normal(0, 0.0005) if err.jitter_s > 0 else t
+            stamp = t + CAMERA_CLOCK_OFFSET_S
+            if err.jitter_s > 0:
+                stamp += tr.rng.normal(0, 0.0005)
             yield TopFrame(top, side, t + delay, stamp)
 
     # ----------------------------------------------------------------- the robot
@@ -359,11 +376,72 @@ class PickTwin:
         }
 
 
-def pick_once(twin: PickTwin, method: str, cal=None):
-    """One part: the pipeline sees the frames one by one until it commands the pick.
-    Returns (the calibration, the pipeline's plan)."""
+#: The pick cell as commissioning measured it on the twin (``iiir commission --twin pick
+#: --seed 0``), bundled: the pipelines are told this, never the twin's truth.
+COMMISSIONED_PICK_CELL = DATASETS_DIR / "cells" / "pick_seed0.json"
+
+
+def pick_commissioning_data(seed: int) -> PickCommissioningData:
+    """The pick cell's commissioning measured on the twin: 24 timed moves, each joint alone at
+    two speed settings (the controller's signals to 1 ms), 5 touches of the belt (the cup's
+    contact to 0.05 mm), 20 strobes seen by the top camera, the encoder over 20 s."""
+    rng = np.random.default_rng([seed, 505])
+    twin = PickTwin(30.0, seed, PickErrors())
+    real = twin.robot
+    start = real.ik([X_CAMERAS + 40, BELT_Y, BELT_Z + 60])
+    moves = []
+    # each joint alone, short moves (its acceleration binds) and long (its speed does)
+    amplitudes = ((0.05, 0.3, 0.8), (0.05, 0.3, 0.8), (4.0, 20.0, 60.0), (0.1, 0.6, 1.6))
+    for j, amps in enumerate(amplitudes):
+        for a in amps:
+            for pct in (kwon.PAPER_SPEED_PERCENT, 40):
+                q1 = start.copy()
+                q1[j] += a if j != 2 else -a
+                d = real.move(start, q1, pct).duration
+                t0 = float(rng.uniform(0, 1))
+                begin, done = t0 + rng.normal(0, 0.001), t0 + d + rng.normal(0, 0.001)
+                moves.append(TimedMove(start, q1, pct, begin, done))
+    touches = BELT_Z + rng.normal(0, 0.05, 5) + rng.normal(0, real.repeatability_mm, 5)
+    strobes = np.sort(rng.uniform(0, 5, 20))
+    stamps = strobes + CAMERA_CLOCK_OFFSET_S + rng.normal(0, 0.0005, len(strobes))
+    interval, mm_per_count = 20.0, 0.05  # the belt at its 30 mm/s setting
+    counts = int(round(30.0 * interval / mm_per_count + rng.normal(0, 1)))
+    return PickCommissioningData(
+        tuple(moves), touches, strobes, stamps, counts, interval, mm_per_count
+    )
+
+
+def commission_pick_twin(seed: int = 0) -> PickCell:
+    """The twin's pick cell as commissioning measures it (:mod:`iiir.pick.commission`)."""
+    return commission_pick(pick_commissioning_data(seed), PickTwin(30.0, seed).cell())
+
+
+@lru_cache(maxsize=1)
+def commissioned_pick_cell() -> PickCell:
+    """The bundled commissioned pick cell (:data:`COMMISSIONED_PICK_CELL`)."""
+    return PickCell.load(COMMISSIONED_PICK_CELL)
+
+
+def truth_pick_cell() -> PickCell:
+    """The twin's pick cell as it truly is (for scoring, and the oracle)."""
+    truth = Provenance("truth", "the twin's own value")
+    return replace(
+        PickTwin(30.0, 0).cell(),
+        speed_factors=TRUE_SPEED_FACTORS,
+        acceleration_factors=TRUE_ACCELERATION_FACTORS,
+        belt_z_mm=BELT_Z,
+        camera_clock_offset_s=CAMERA_CLOCK_OFFSET_S,
+        provenance=dict.fromkeys(
+            ("speed_factors", "acceleration_factors", "belt_z_mm", "camera_clock_offset_s"), truth
+        ),
+    )
+
+
+def pick_once(twin: PickTwin, method: str, cal=None, cell: PickCell | None = None):
+    """One part: the pipeline, told the cell (default: the commissioned one), sees the frames
+    one by one until it commands the pick. Returns (the calibration, the pipeline's plan)."""
     teach, pipeline = kwon.PIPELINES[method]
-    cell = twin.cell()
+    cell = cell if cell is not None else commissioned_pick_cell()
     if cal is None:
         cal = teach(cell, twin.teaching(kwon.TEACHING[method]))
     picker = pipeline(cell, cal)
@@ -381,9 +459,11 @@ def run_pick(
     method: str = "paper",
     seed: int = 0,
     errors=None,
+    cell: PickCell | None = None,
 ) -> tuple[list[dict], dict]:
-    """Trials of one pipeline on the twin: the cell taught once, then one part per trial (the
-    heights in turn). Returns the per-trial rows (the twin's judgement) and the summary."""
+    """Trials of one pipeline on the twin, told ``cell`` (default: the commissioned one): the
+    cell taught once, then one part per trial (the heights in turn). Returns the per-trial
+    rows (the twin's judgement) and the summary."""
     if method not in ("paper", "improved"):
         raise ValueError(f"method must be 'paper' or 'improved', got {method!r}")
     if trials < 1:
@@ -394,7 +474,7 @@ def run_pick(
         twin = PickTwin(
             speed_mm_s, seed * 100003 + k, errors, height=PART_HEIGHTS_MM[k % len(PART_HEIGHTS_MM)]
         )
-        cal, plan = pick_once(twin, method, cal)
+        cal, plan = pick_once(twin, method, cal, cell)
         out = twin.outcome()
         rows.append(
             {

@@ -13,7 +13,14 @@ from twin_refs import twin_references
 from iiir.cli import main
 from iiir.kinematics.scara import Scara
 from iiir.pick import kwon
-from iiir.twin.pickcell import BELT_Z, PickErrors, PickTwin, pick_once, run_pick
+from iiir.twin.pickcell import (
+    BELT_Z,
+    PickErrors,
+    PickTwin,
+    pick_once,
+    run_pick,
+    truth_pick_cell,
+)
 
 # --------------------------------------------------------------------------- the SCARA
 
@@ -84,12 +91,13 @@ def test_improved_measurement_and_tracking_recover_the_truth():
     the twin's to a tenth of a mm; with every source, the speed fitted through the exposure
     stamps is the belt's within the fluctuation the twin adds."""
     twin = PickTwin(30.0, 3, PickErrors.none(), height=45.0)
-    cal = kwon.teach_improved(twin.cell(), twin.teaching(kwon.TEACHING["improved"]))
+    real = truth_pick_cell()  # against the truth: the belt's real height, the real clock
+    cal = kwon.teach_improved(real, twin.teaching(kwon.TEACHING["improved"]))
     for k, frame in enumerate(twin.frames()):
         if k % 7 or kwon.touches_border(kwon.part_mask(frame.top)):
             continue
         xy, h = kwon.measure_improved(cal, frame, BELT_Z, 30.0)
-        truth = twin._truth.centre(frame.exposed_at)
+        truth = twin._truth.centre(frame.exposed_at - real.camera_clock_offset_s)
         assert np.linalg.norm(xy - truth[:2]) < 0.1
         assert abs(h - 45.0) < 0.1
 
