@@ -314,7 +314,16 @@ def _cmd_handeye(args: argparse.Namespace) -> int:
 def _cmd_replay(args: argparse.Namespace) -> int:
     """The logged method run again from the log alone (no twin in this process)."""
     from iiir.inspect.log import replay
+    from iiir.mcaplog import log_format
+    from iiir.pick import log as pick_log
 
+    if log_format(args.log) == pick_log.FORMAT:
+        from iiir.pick.messages import PickCell
+
+        cell = PickCell.load(args.cell) if args.cell else None
+        again = pick_log.replay_pick(args.log, cell, args.method)
+        emit({**again.summary, "replay": {"commands_match": again.commands_match}}, args.out)
+        return EXIT_OK if again.commands_match or args.method or args.cell else EXIT_NOT_OK
     result = replay(args.log, load_cell(args.cell), args.method)
     extra = {
         "replay": {
@@ -561,7 +570,8 @@ def add_commands(sub) -> None:
     p = sub.add_parser(
         "replay",
         help="run an inspection's method again from its MCAP log alone",
-        description="Read FILE.mcap (written by iiir inspect --record), run the logged method "
+        description="Read FILE.mcap (written by iiir inspect --record or iiir pick --record), "
+        "run the logged method "
         "on the logged messages, told the logged cell (or CELL.json), and compare its "
         "commands with the logged ones. The process imports no part of the twin. Prints the "
         "summary as iiir inspect does, with replay.commands_match; with --out, writes the same "

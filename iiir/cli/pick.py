@@ -58,7 +58,11 @@ def _cmd_pick(args: argparse.Namespace) -> int:
     if args.trials < 1:
         raise InputError(f"--trials must be at least 1, got {args.trials}")
     cell = PickCell.load(args.cell) if args.cell else None
-    rows, summary = run_pick(args.speed, args.trials, args.method, args.seed, cell=cell)
+    if args.record is not None and not args.record.lower().endswith(".mcap"):
+        raise InputError(f"--record must name an .mcap file, got {args.record}")
+    rows, summary = run_pick(
+        args.speed, args.trials, args.method, args.seed, cell=cell, record=args.record
+    )
     if args.out:
         out = Path(args.out)
         if out.exists() and not out.is_dir():
@@ -111,6 +115,11 @@ def add_commands(sub) -> None:
         "--cell",
         metavar="PICK.json",
         help="what the pipeline is told of the cell (default: the twin's commissioned one)",
+    )
+    p.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        help="log the pipeline's messages and commands (MCAP; replay with iiir replay)",
     )
     p.add_argument("--out", metavar="DIR")
     p.set_defaults(func=_cmd_pick)

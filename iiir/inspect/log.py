@@ -33,11 +33,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.writer import Writer
 
 from iiir.inspect.cell import Cell, Intrinsics
 from iiir.inspect.messages import (
@@ -52,34 +48,12 @@ from iiir.inspect.messages import (
 )
 from iiir.inspect.run import METHODS, InspectionRun, Inspector
 from iiir.io import dumps_json
+from iiir.mcaplog import JsonLog, array, ns, png, read_topics, unarray, unpng
 from iiir.parts.library import Part, load_part
 
 FORMAT = "iiir-inspection-log/1"
 TOPICS = ("knowledge", "run", "tick", "camera", "command", "truth")
-COMPRESSED_IMAGE_SCHEMA = {
-    "type": "object",
-    "title": "foxglove.CompressedImage",
-    "properties": {
-        "timestamp": {"type": "object"},
-        "frame_id": {"type": "string"},
-        "data": {"type": "string", "contentEncoding": "base64"},
-        "format": {"type": "string"},
-    },
-}
-
-
-def _array(a) -> dict[str, Any]:
-    a = np.ascontiguousarray(a)
-    return {"dtype": str(a.dtype), "shape": list(a.shape), "b64": base64.b64encode(a).decode()}
-
-
-def _unarray(d) -> np.ndarray:
-    raw = base64.b64decode(d["b64"])
-    return np.frombuffer(raw, dtype=np.dtype(d["dtype"])).reshape(d["shape"]).copy()
-
-
-def _ns(t: float) -> int:
-    return max(int(round(t * 1e9)), 0)
+_array, _unarray = array, unarray
 
 
 def _command_dict(c: Command) -> dict[str, Any]:
@@ -150,37 +124,11 @@ class Recorder:
     passes through it."""
 
     def __init__(self, path: str | Path):
-        self.path = Path(path)
-        if self.path.suffix.lower() != ".mcap":
-            raise ValueError(f"a log is an .mcap file, got {self.path}")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        # written beside the target and renamed onto it when complete: never half a log
-        self._tmp = self.path.with_name(f".{self.path.name}.part")
-        self._file = open(self._tmp, "wb")  # noqa: SIM115 (closed in close())
-        self._w = Writer(self._file)
-        self._w.start(profile="", library="iiir")
-        self._seq = 0
-        json_schema = self._w.register_schema("iiir.json", "jsonschema", b"{}")
-        image_schema = self._w.register_schema(
-            "foxglove.CompressedImage",
-            "jsonschema",
-            json.dumps(COMPRESSED_IMAGE_SCHEMA).encode(),
-        )
-        self._ch = {
-            t: self._w.register_channel(
-                f"/iiir/{t}", "json", image_schema if t == "camera" else json_schema
-            )
-            for t in TOPICS
-        }
-        self._t = 0.0
-        self._w.add_metadata("iiir", {"format": FORMAT})
+        self._log = JsonLog(path, TOPICS, images=("camera",))
+        self.path = self._log.path
 
     def _put(self, topic: str, data: dict[str, Any], t: float | None = None) -> None:
-        if t is not None:
-            self._t = max(self._t, float(t))
-        ns = _ns(self._t)
-        self._seq += 1
-        self._w.add_message(self._ch[topic], ns, json.dumps(data).encode(), ns, self._seq)
+        self._log.put(topic, data, t)
 
     def knowledge(self, k: Knowledge, method: str, max_images: int | None) -> None:
         self._put("knowledge", _knowledge_dict(k))
@@ -189,16 +137,13 @@ class Recorder:
     def tick(self, tick: Tick) -> None:
         self._put("tick", {"index": int(tick.index), "t": tick.t, "joints": _array(tick.joints)})
         for f in tick.frames:
-            ok, png = cv2.imencode(".png", f.image)
-            if not ok:
-                raise OSError("a frame could not be encoded")
-            sec, nsec = divmod(_ns(f.t), 1_000_000_000)
+            sec, nsec = divmod(ns(f.t), 1_000_000_000)
             self._put(
                 "camera",
                 {
                     "timestamp": {"sec": sec, "nsec": nsec},
                     "frame_id": "camera",
-                    "data": base64.b64encode(png.tobytes()).decode(),
+                    "data": png(f.image),
                     "format": "png",
                     "t": f.t,
                     "tick": int(tick.index),
@@ -218,14 +163,7 @@ class Recorder:
 
     def close(self, keep: bool = True) -> None:
         """Finish the log and put it in place (``keep``), or throw it away."""
-        try:
-            self._w.finish()
-        finally:
-            self._file.close()
-        if keep:
-            self._tmp.replace(self.path)
-        else:
-            self._tmp.unlink(missing_ok=True)
+        self._log.close(keep)
 
 
 @dataclass
@@ -276,20 +214,8 @@ class Log:
 def read_log(path: str | Path, workdir: Path) -> Log:
     """Read an inspection log (``ValueError`` for a file that is not one, or is cut short)."""
     p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"log not found: {p}")
-    by_topic: dict[str, list[dict]] = {t: [] for t in TOPICS}
-    try:
-        with open(p, "rb") as f:
-            reader = make_reader(f)
-            for _, channel, message in reader.iter_messages(log_time_order=False):
-                topic = channel.topic.removeprefix("/iiir/")
-                if topic in by_topic:
-                    by_topic[topic].append(json.loads(message.data))
-    except (McapError, json.JSONDecodeError, EOFError, OSError, ValueError) as exc:
-        raise ValueError(
-            f"log {p} is not a readable MCAP inspection log, or is cut short ({exc})"
-        ) from None
+    found = read_topics(p)
+    by_topic: dict[str, list[dict]] = {t: found.get(t, []) for t in TOPICS}
     if not by_topic["knowledge"] or not by_topic["run"]:
         raise ValueError(f"log {p} holds no inspection: its knowledge or run is missing")
     run = by_topic["run"][0]
@@ -318,11 +244,7 @@ def read_log(path: str | Path, workdir: Path) -> Log:
     )
     frames: dict[int, list[Frame]] = {}
     for c in by_topic["camera"]:
-        img = cv2.imdecode(
-            np.frombuffer(base64.b64decode(c["data"]), np.uint8), cv2.IMREAD_UNCHANGED
-        )
-        if img is None:
-            raise ValueError(f"log {p}: a frame of tick {c['tick']} cannot be decoded")
+        img = unpng(c["data"])
         frames.setdefault(int(c["tick"]), []).append(
             Frame(float(c["t"]), img, tuple(c["origin_px"]), bool(c["inspection"]))
         )

@@ -32,7 +32,9 @@ from iiir.config import DATASETS_DIR
 from iiir.kinematics.scara import Scara
 from iiir.pick import kwon
 from iiir.pick.commission import PickCommissioningData, TimedMove, commission_pick
+from iiir.pick.log import PickRecorder
 from iiir.pick.messages import PickCell, PickCommand, Teaching, TeachItem, TopFrame
+from iiir.pick.summary import pick_row, summarize
 from iiir.provenance import Provenance
 
 #: The belt's surface height as the cell's drawing has it, and its centre line in R (mm);
@@ -437,17 +439,27 @@ def truth_pick_cell() -> PickCell:
     )
 
 
-def pick_once(twin: PickTwin, method: str, cal=None, cell: PickCell | None = None):
+def pick_once(
+    twin: PickTwin, method: str, cal=None, cell: PickCell | None = None, rec=None, trial=0
+):
     """One part: the pipeline, told the cell (default: the commissioned one), sees the frames
-    one by one until it commands the pick. Returns (the calibration, the pipeline's plan)."""
+    one by one until it commands the pick (logged to ``rec`` if given). Returns (the
+    calibration, the pipeline's plan)."""
     teach, pipeline = kwon.PIPELINES[method]
     cell = cell if cell is not None else commissioned_pick_cell()
     if cal is None:
-        cal = teach(cell, twin.teaching(kwon.TEACHING[method]))
+        teaching = twin.teaching(kwon.TEACHING[method])
+        if rec is not None:
+            rec.teaching(trial, teaching)
+        cal = teach(cell, teaching)
     picker = pipeline(cell, cal)
-    for frame in twin.frames():
+    for k, frame in enumerate(twin.frames()):
+        if rec is not None:
+            rec.frame(trial, k, frame)
         command = picker.on_frame(frame)
         if command is not None:
+            if rec is not None:
+                rec.command(trial, k, command)
             twin.command(command)
             return cal, picker.plan
     raise ValueError(picker.not_seen())
@@ -460,53 +472,37 @@ def run_pick(
     seed: int = 0,
     errors=None,
     cell: PickCell | None = None,
+    record=None,
 ) -> tuple[list[dict], dict]:
     """Trials of one pipeline on the twin, told ``cell`` (default: the commissioned one): the
     cell taught once, then one part per trial (the heights in turn). Returns the per-trial
-    rows (the twin's judgement) and the summary."""
-    if method not in ("paper", "improved"):
+    rows (the twin's judgement) and the summary. With ``record`` (an ``.mcap`` path) the
+    pipeline's messages and commands are logged (:mod:`iiir.pick.log`), the twin's judgement
+    on a truth channel of its own."""
+    if method not in kwon.PIPELINES:
         raise ValueError(f"method must be 'paper' or 'improved', got {method!r}")
     if trials < 1:
         raise ValueError(f"trials must be at least 1, got {trials}")
-    cal = None
-    rows = []
-    for k in range(trials):
-        twin = PickTwin(
-            speed_mm_s, seed * 100003 + k, errors, height=PART_HEIGHTS_MM[k % len(PART_HEIGHTS_MM)]
-        )
-        cal, plan = pick_once(twin, method, cal, cell)
-        out = twin.outcome()
-        rows.append(
-            {
-                "trial": k + 1,
-                "height_mm": out["height_mm"],
-                "picked": out["picked"],
-                "xy_error_mm": out["xy_error_mm"],
-                "x_error_mm": out["x_error_mm"],
-                "y_error_mm": out["y_error_mm"],
-                "z_error_mm": out["z_error_mm"],
-                "measured_height_mm": plan.height,
-                "frames": plan.frames,
-            }
-        )
+    told = cell if cell is not None else commissioned_pick_cell()
+    rec = None
+    if record is not None:
+        settings = {"method": method, "speed_mm_s": float(speed_mm_s), "trials": trials}
+        rec = PickRecorder(record, told, {**settings, "seed": int(seed)})
+    try:
+        cal = None
+        rows = []
+        for k in range(trials):
+            height = PART_HEIGHTS_MM[k % len(PART_HEIGHTS_MM)]
+            twin = PickTwin(speed_mm_s, seed * 100003 + k, errors, height=height)
+            cal, plan = pick_once(twin, method, cal, told, rec, k)
+            out = twin.outcome()
+            if rec is not None:
+                rec.truth(k, out)
+            rows.append(pick_row(k, out, plan))
+    except BaseException:
+        if rec is not None:
+            rec.close(keep=False)
+        raise
+    if rec is not None:
+        rec.close()
     return rows, summarize(rows, speed_mm_s, method, seed)
-
-
-def summarize(rows: list[dict], speed_mm_s: float, method: str, seed: int) -> dict:
-    def stats(key):
-        v = np.array([r[key] for r in rows], float)
-        return {
-            "mean": float(v.mean()),
-            "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
-            "worst": float(v.max()),
-        }
-
-    return {
-        "method": method,
-        "speed_mm_s": float(speed_mm_s),
-        "seed": int(seed),
-        "trials": len(rows),
-        "picked": int(sum(r["picked"] for r in rows)),
-        "xy_error_mm": stats("xy_error_mm"),
-        "z_error_mm": stats("z_error_mm"),
-    }
