@@ -253,6 +253,16 @@ def inspection_records(rows: list[list], per: dict[str, np.ndarray], runs: int) 
         f"pooled over {runs} runs; belt disturbances on; both methods register with the belt "
         "prior; "
     )
+
+    def note(r) -> str:
+        parts = [pooled.rstrip("; ")] if r[0].endswith("average") else []
+        if r[0].startswith("Absolute relative speed"):
+            parts.append(fitted)
+        if len(r) > 5:
+            truth = f"{r[5]:.4f}"
+            parts.append(f"improved told the commissioned cell; told the truth (oracle): {truth}")
+        return "; ".join(parts)
+
     rec = [
         summary_row(
             f"Table 2: {r[0]}",
@@ -261,14 +271,7 @@ def inspection_records(rows: list[list], per: dict[str, np.ndarray], runs: int) 
             r[2],
             r[3],
             r[4],
-            (pooled if r[0].endswith("average") else "")
-            + (fitted if r[0].startswith("Absolute relative speed") else "")
-            + (
-                f"; improved told the commissioned cell; told the twin's truth (an oracle): "
-                f"{r[5]:.4f}"
-                if len(r) > 5
-                else ""
-            ),
+            note(r),
         )
         for r in rows
     ]
