@@ -91,10 +91,12 @@ class Checkerboard:
 
 @dataclass(frozen=True)
 class TargetView:
-    """One image of the target and the flange's pose when it was taken (from the encoders)."""
+    """One image of the target and the flange's pose when it was taken (from the encoders),
+    and the encoders' joint readings themselves."""
 
     image: np.ndarray
     flange2robot: np.ndarray
+    joints: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -130,6 +132,9 @@ class CommissioningData:
     working_range_x_mm: tuple[float, float]
     viewpoints_in_scanner: np.ndarray
     name: str = "commissioned cell"
+    #: the arm's joint zero accuracy (deg, its datasheet's): how far the flange poses the
+    #: encoders give may sit from the real ones, the same for every view
+    joint_accuracy_deg: float = 0.01
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -432,8 +437,26 @@ def refine_jointly(
     }
 
 
+def _arm_draws(views, used, robot: str, accuracy_deg: float, draws: int, seed: int = 1):
+    """The flange poses again with the arm's joints off by its accuracy (one draw of zero
+    offsets for every view at once), ``draws`` times: (draws, views, 4, 4)."""
+    from iiir.kinematics.robot import Robot
+
+    arm = Robot(robot)
+    q = np.array([views[k].joints for k, _ in used])
+    rng = np.random.default_rng(seed)
+    offsets = np.radians(accuracy_deg) * rng.normal(size=(draws, 1, arm.dof))
+    flat = (q[None] + offsets).reshape(-1, arm.dof)
+    return arm.fk(flat, "flange").reshape(draws, len(q), 4, 4)
+
+
 def calibrate_camera_and_hand(
-    views: tuple[TargetView, ...], target: Checkerboard, size_px, bootstrap: int = 60
+    views: tuple[TargetView, ...],
+    target: Checkerboard,
+    size_px,
+    bootstrap: int = 60,
+    robot: str | None = None,
+    joint_accuracy_deg: float = 0.0,
 ) -> dict[str, Any]:
     """The camera calibration, the five hand-eye methods, and the refinement (camera2flange
     and the target's pose on every corner through the flange poses, the lens held) started
@@ -473,9 +496,21 @@ def calibrate_camera_and_hand(
         X = hand_eye([flanges[i] for i in pick], [t2c[i] for i in pick])[best]
         dt.append(np.linalg.norm(X[:3, 3] - X0[:3, 3]))
         dr.append(np.degrees(Rotation.from_matrix(X[:3, :3] @ X0[:3, :3].T).magnitude()))
+    # and how far the arm's own joint accuracy moves it (the flange poses drawn again)
+    at, ar = [0.0], [0.0]
+    if robot is not None and joint_accuracy_deg > 0 and all(v.joints is not None for v in views):
+        at, ar = [], []
+        for F in _arm_draws(views, used, robot, joint_accuracy_deg, 40):
+            X = hand_eye(list(F), t2c)[best]
+            at.append(np.linalg.norm(X[:3, 3] - X0[:3, 3]))
+            ar.append(np.degrees(Rotation.from_matrix(X[:3, :3] @ X0[:3, :3].T).magnitude()))
     c2f_std = {
-        "translation_mm": float(np.sqrt(np.mean(np.square(dt)))) if dt else float("nan"),
-        "rotation_deg": float(np.sqrt(np.mean(np.square(dr)))) if dr else float("nan"),
+        "translation_mm": float(
+            np.hypot(np.sqrt(np.mean(np.square(dt))), np.sqrt(np.mean(np.square(at))))
+        ),
+        "rotation_deg": float(
+            np.hypot(np.sqrt(np.mean(np.square(dr))), np.sqrt(np.mean(np.square(ar))))
+        ),
     }
     return {
         "opencv": {"intrinsics": intr, "rms_px": float(rms), "std": np.ravel(std_i)[:8]},
@@ -563,13 +598,22 @@ def commission(data: CommissioningData) -> Cell:
     cal, prov_s2r = fit_scanner2robot(*data.calibration_pairs)
     rot_std = 0.0
     if cal.covariance is not None:
-        rot_std = float(np.degrees(np.sqrt(np.asarray(cal.covariance)[2, 2])))
+        # the calibration's rotation turns the belt's direction about the two axes across it
+        # (the belt runs near R's x: about y it tilts, about z it yaws)
+        cov = np.asarray(cal.covariance)
+        rot_std = float(np.degrees(np.sqrt(cov[1, 1] + cov[2, 2])))
     view = np.asarray(data.viewpoints_in_scanner, float).reshape(-1, 3).mean(axis=0)
     belt, prov_belt = fit_belt(
         data.marker_scans, cal.scanner2robot, data.marker_radius_mm, view, rot_std
     )
     noise, prov_noise = fit_scanner_noise(data.plate_scans)
-    cam = calibrate_camera_and_hand(data.target_views, data.target, data.image_size_px)
+    cam = calibrate_camera_and_hand(
+        data.target_views,
+        data.target,
+        data.image_size_px,
+        robot=data.robot,
+        joint_accuracy_deg=data.joint_accuracy_deg,
+    )
     intr = cam["opencv"]["intrinsics"]
     std = cam["opencv"]["std"]
     delays, prov_delay = identify_delays(data.step, intr)
@@ -585,6 +629,7 @@ def commission(data: CommissioningData) -> Cell:
         "scanner.noise_mm": prov_noise,
         "scanner.viewpoints_in_scanner": Provenance("input", "the scanner's datasheet"),
         "robot": Provenance("input", "the installed arm"),
+        "joint_accuracy_deg": Provenance("input", "the arm's datasheet: its joint zeros' accuracy"),
         "working_range_x_mm": Provenance("input", "the paper's box working range, set"),
         "camera.intrinsics": Provenance(
             "measured",
@@ -597,7 +642,8 @@ def commission(data: CommissioningData) -> Cell:
             f"cv2.calibrateHandEye (five methods; a least-squares refinement through the flange "
             f"poses scored beside them); the least spread of the target in R: {cam['chosen']} "
             f"({cam['hand_eye_spread_mm'][cam['chosen']]['mean']:.3f} mm); std: bootstrap over "
-            "the views, translation (mm), rotation (deg)",
+            f"the views and the arm's joint accuracy ({data.joint_accuracy_deg:g} deg, its "
+            "datasheet's), translation (mm), rotation (deg)",
             n_views,
             [cam["camera2flange_std"]["translation_mm"], cam["camera2flange_std"]["rotation_deg"]],
         ),

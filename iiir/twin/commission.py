@@ -275,7 +275,7 @@ def target_views(seed: int, errors: ErrorModel | None = None) -> tuple[TargetVie
         t2c = model2camera(camera2robot, target2robot)
         img = render_texture(camera, texture, origin, t2c, rng)
         reading = quantise(q, e.encoder_counts)
-        out.append(TargetView(img, nominal.fk(reading, "flange")[0]))
+        out.append(TargetView(img, nominal.fk(reading, "flange")[0], reading))
     return tuple(out)
 
 
