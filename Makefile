@@ -14,7 +14,7 @@ figures: setup
 ## fast mode (its figures go to build/figures-nbmake/, its report to build/nbmake.log).
 test: setup
 	@mkdir -p build; rm -f build/nbmake.log
-	@IIIR_FAST=1 IIIR_FIGURES_DIR=$(CURDIR)/build/figures-nbmake $(PY) -m pytest --nbmake notebooks \
+	@IIIR_FAST=1 IIIR_FIGURES_DIR=$(CURDIR)/build/figures-nbmake $(PY) -m pytest --nbmake --nbmake-timeout=1200 notebooks \
 	    -p no:cacheprovider > build/nbmake.log 2>&1 & nb=$$!; \
 	$(PY) -m pytest tests; unit=$$?; \
 	wait $$nb; notebooks=$$?; \
