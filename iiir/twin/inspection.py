@@ -18,9 +18,9 @@ delivered after the camera's readout and processing time, with its
 timestamp's error; feedback frames in the region of interest the method asked
 for, inspection frames whole.
 
-The truth lives in private copies made at construction: the poisoning test
-(tests/test_knowledge_boundary.py) sets every public truth field to NaN after
-construction and checks that nothing a method returns changes.
+The method is told the commissioned cell (never this truth) and talks to the link
+only through messages; a run recorded with ``record`` replays from its log alone in a
+process without the twin (:mod:`iiir.inspect.log`), which is the boundary's proof.
 """
 
 from __future__ import annotations
