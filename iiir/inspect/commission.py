@@ -17,8 +17,9 @@ cell description with each value's provenance and standard uncertainty:
   in each image and the flange's pose from the encoders, then one joint refinement of
   intrinsics, hand-eye and the target's pose in the base (``scipy.optimize.least_squares``
   on every corner's reprojection);
-- **the delays**: a commanded doublet of the camera over a still mark, the mark followed
-  in the 60 Hz frames, and a first-order lag with dead time fitted to it.
+- **the delays**: commanded doublets of the camera over a still mark, the mark followed
+  in the 60 Hz frames, and a first-order lag with dead time fitted to it (the controller's
+  interpolation between setpoints and the frames' exposure in the model).
 
 Every procedure refuses data it cannot use with one line naming the problem (too few
 target views, a marker never seen, a response cut short).
@@ -33,6 +34,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
+from scipy.stats import median_abs_deviation
 
 from iiir.frames import apply_transform, invert_transform, make_transform
 from iiir.inspect.calibration import calibrate
@@ -46,7 +48,7 @@ from iiir.inspect.cell import (
     rigid_near,
 )
 from iiir.inspect.measure import measure_centre
-from iiir.inspect.servo import identify_delay
+from iiir.inspect.servo import identify_delay, step_response
 
 #: The least views of the target a camera calibration takes (OpenCV needs several well
 #: spread views to pin the distortion down).
@@ -156,8 +158,10 @@ def fit_scanner2robot(p_in_robot: np.ndarray, q_in_scanner: np.ndarray):
 
 
 def fit_sphere(points: np.ndarray, radius_mm: float, viewpoint: np.ndarray) -> np.ndarray:
-    """The centre of a sphere of known radius from points of its visible cap (least squares
-    on the points' distances, robust to outliers)."""
+    """The centre of a sphere of known radius from points of its visible cap: least squares
+    on the points' distances from the centre, robust (soft L1) first, then plain least
+    squares on the points within 3 robust std of the sphere (an outlier along a grazing ray
+    lies outside the sphere, all on one side, and would lean a robust fit's centre)."""
     pts = np.asarray(points, float)
     if len(pts) < 10:
         raise ValueError(f"too few points on the marker ({len(pts)}) to fit its centre")
@@ -165,11 +169,30 @@ def fit_sphere(points: np.ndarray, radius_mm: float, viewpoint: np.ndarray) -> n
     away = c0 - np.asarray(viewpoint, float)
     c0 = c0 + radius_mm * 0.5 * away / np.linalg.norm(away)
 
-    def res(c):
-        return np.linalg.norm(pts - c, axis=1) - radius_mm
+    def res(c, p):
+        return np.linalg.norm(p - c, axis=1) - radius_mm
 
-    scale = 1.0
-    return least_squares(res, c0, loss="soft_l1", f_scale=scale, x_scale=1.0).x
+    def jac(c, p):
+        d = c - p
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+    c = least_squares(res, c0, jac, loss="soft_l1", f_scale=1.0, args=(pts,)).x
+    r = res(c, pts)
+    keep = np.abs(r - np.median(r)) <= 3 * robust_std(r)
+    if keep.sum() >= 10:
+        c = least_squares(res, c, jac, method="lm", args=(pts[keep],)).x
+    return c
+
+
+def robust_std(x: np.ndarray) -> float:
+    """The standard deviation that the median absolute deviation implies (Gaussian)."""
+    return float(median_abs_deviation(np.asarray(x, float), scale="normal"))
+
+
+#: A scan of the marker counts for the belt only where it holds at least this share of its
+#: pass's median point count: one fewer is the cap cut by the field's edge, whose centre
+#: leans towards what is left of it.
+MIN_CAP_SHARE = 0.9
 
 
 def fit_belt(
@@ -184,11 +207,17 @@ def fit_belt(
     c(t) = c0 + v t, the direction the mean of the passes' velocities and the speed its
     length. Uncertainties from the passes' scatter (the belt's speed fluctuates from pass to
     pass), the direction's also from the calibration's rotation."""
-    passes: dict[int, list[tuple[float, np.ndarray]]] = {}
+    seen: dict[int, list[MarkerScan]] = {}
     for s in scans:
         if len(s.points_in_scanner) >= 10:
-            c = fit_sphere(s.points_in_scanner, radius_mm, viewpoint_in_scanner)
-            passes.setdefault(s.pass_index, []).append((s.t, c))
+            seen.setdefault(s.pass_index, []).append(s)
+    passes: dict[int, list[tuple[float, np.ndarray]]] = {}
+    for k, v in seen.items():
+        full = np.median([len(s.points_in_scanner) for s in v])
+        for s in v:
+            if len(s.points_in_scanner) >= MIN_CAP_SHARE * full:
+                c = fit_sphere(s.points_in_scanner, radius_mm, viewpoint_in_scanner)
+                passes.setdefault(k, []).append((s.t, c))
     if not passes:
         raise ValueError("the belt's marker was never seen by the scanner")
     short = [k for k, v in passes.items() if len(v) < MIN_MARKER_SCANS]
@@ -266,11 +295,11 @@ def fit_scanner_noise(plate_scans: tuple[np.ndarray, ...]) -> tuple[float, Prove
         for _ in range(2):  # a robust plane z = a x + b y + c in S: refit without outliers
             coef, *_ = np.linalg.lstsq(A, pts[:, 2], rcond=None)
             r = pts[:, 2] - A @ coef
-            keep = np.abs(r - np.median(r)) < 5 * 1.4826 * np.median(np.abs(r - np.median(r)))
+            keep = np.abs(r - np.median(r)) < 5 * robust_std(r)
             A, pts = A[keep], pts[keep]
         res.append(pts[:, 2] - A @ coef)
     r = np.concatenate(res)
-    sigma = float(1.4826 * np.median(np.abs(r - np.median(r))))
+    sigma = robust_std(r)
     n = len(r)
     prov = Provenance(
         "measured",
@@ -299,12 +328,15 @@ def find_corners(image: np.ndarray, target: Checkerboard) -> np.ndarray | None:
 #: pin down; fitted, they trade against k1 and the principal point.
 CALIBRATION_FLAGS = cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
 DISTORTION_TERMS = 1
+#: The next richer model (k1 and k2), whose change to the lens counts in its uncertainty.
+RICHER_FLAGS = cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
 
 
 def calibrate_intrinsics(views: tuple[TargetView, ...], target: Checkerboard, size_px):
     """``cv2.calibrateCameraExtended`` on every view the target was found in. Returns the
     intrinsics, each used view's index and pose (rvec, tvec), the corners, the RMS
-    reprojection error and the intrinsics' std (fx, fy, cx, cy, k1, k2, p1, p2)."""
+    reprojection error and the intrinsics' std (fx, fy, cx, cy, k1, k2, p1, p2; the first
+    four with the lens model's own uncertainty in quadrature)."""
     found = [(k, find_corners(v.image, target)) for k, v in enumerate(views)]
     used = [(k, c) for k, c in found if c is not None]
     if len(used) < MIN_TARGET_VIEWS:
@@ -317,6 +349,16 @@ def calibrate_intrinsics(views: tuple[TargetView, ...], target: Checkerboard, si
     rms, K, dist, rv, tv, std_i, _, _ = cv2.calibrateCameraExtended(
         [obj] * len(img), img, tuple(size_px), None, None, flags=CALIBRATION_FLAGS
     )
+    # the lens model's own uncertainty: how far the next richer model (k1 and k2) moves fx,
+    # fy, cx and cy, in quadrature with the fit's formal std
+    _, K2, *_ = cv2.calibrateCamera(
+        [obj] * len(img), img, tuple(size_px), None, None, flags=RICHER_FLAGS
+    )
+    std_i = np.ravel(std_i).astype(float).copy()
+    model = np.abs(
+        np.array([K2[0, 0] - K[0, 0], K2[1, 1] - K[1, 1], K2[0, 2] - K[0, 2], K2[1, 2] - K[1, 2]])
+    )
+    std_i[:4] = np.hypot(std_i[:4], model)
     d = dist.ravel()
     intr = Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], tuple(float(x) for x in d[:5]), *size_px)
     return intr, used, [(r.ravel(), t.ravel()) for r, t in zip(rv, tv, strict=True)], rms, std_i
@@ -527,32 +569,41 @@ def calibrate_camera_and_hand(
     }
 
 
-def _delay_std(step: StepResponse, t, x, L: float, T: float) -> tuple[float, float]:
-    """The dead time's and the lag's standard uncertainty: the scatter of the fits to each
-    half of the frames (every frame's noise and the doublets' own differences), as the
-    standard error of their mean."""
-    half = np.arange(len(t)) % 2 == 0
-    fits = []
-    for keep in (half, ~half):
-        f = identify_delay(
-            step.command_times_s,
-            step.command_mm,
-            t[keep],
-            x[keep],
-            L + np.arange(-0.003, 0.00301, 0.0001),
-            np.unique(np.clip(T + np.arange(-0.003, 0.00301, 0.0001), 0.0, None)),
-        )
-        fits.append((f.dead_time_s, f.lag_s))
-    d = np.abs(np.diff(np.array(fits), axis=0))[0]
-    # two halves: the mean of n = 2 has std |a - b| / 2; at least the grid's resolution
-    return float(max(d[0] / 2, 0.0001)), float(max(d[1] / 2, 0.0001))
+def _fit_delay(step: StepResponse, t: np.ndarray, x: np.ndarray, L0: float, T0: float):
+    """The dead time and lag by least squares on every frame, from the grid's best (L0, T0):
+    the model of :func:`iiir.inspect.servo.identify_delay` (the gain and a quadratic drift
+    beside L and T). Returns L, T and their covariance (the fit's Jacobian and residual)."""
+    du = np.diff(np.r_[0.0, step.command_mm])
+    k = np.flatnonzero(du)
+    tc = step.command_times_s[k]
+    tm = t - t.mean()
+    drift = np.column_stack([np.ones_like(t), tm, tm**2])
+
+    def model(p):
+        resp = step_response(t[:, None] - tc[None, :] - p[0], p[1], step.tick_s, step.exposure_s)
+        return drift @ p[2:5] - p[5] * (resp @ du[k])
+
+    resp0 = step_response(t[:, None] - tc[None, :] - L0, T0, step.tick_s, step.exposure_s) @ du[k]
+    lin, *_ = np.linalg.lstsq(np.column_stack([drift, -resp0]), x, rcond=None)
+    fit = least_squares(
+        lambda p: model(p) - x,
+        np.r_[L0, max(T0, 1e-4), lin],
+        bounds=([0.0, 1e-5, *[-np.inf] * 4], [np.inf] * 6),
+        x_scale=np.r_[1e-3, 1e-3, np.abs(lin) + 1e-3],
+    )
+    dof = max(len(x) - len(fit.x), 1)
+    s2 = float(np.sum(fit.fun**2) / dof)
+    cov = s2 * np.linalg.pinv(fit.jac.T @ fit.jac)
+    return float(fit.x[0]), float(fit.x[1]), cov[:2, :2]
 
 
 def identify_delays(step: StepResponse, intrinsics: Intrinsics) -> tuple[Delays, dict]:
-    """The loop's dead time and lag from the commanded doublet and the mark's motion in the
-    frames (:func:`iiir.inspect.servo.identify_delay`, a 1 ms grid, then 0.1 ms about its
-    best): ``command_s`` the dead time (from a command to the arm's motion), ``loop_s`` the
-    dead time and the first-order lag together."""
+    """The loop's dead time and lag from the commanded doublets and the mark's motion in the
+    frames: the model of :func:`iiir.inspect.servo.identify_delay` (the controller running
+    linearly between its setpoints, each frame averaging the motion over its exposure) on a
+    1 ms grid, then least squares on every frame. ``command_s`` is the dead time (from a
+    setpoint to the arm's reference reaching it), ``loop_s`` the dead time and the first-order
+    lag together; their uncertainties from the fit's covariance."""
     t, x = [], []
     for tf, img, origin in zip(step.frame_times_s, step.frames, step.origins_px, strict=True):
         c = measure_centre(img)
@@ -565,20 +616,22 @@ def identify_delays(step: StepResponse, intrinsics: Intrinsics) -> tuple[Delays,
     changes = np.flatnonzero(np.diff(np.r_[0.0, step.command_mm]))
     if len(changes) == 0 or len(t) < 8 or t.max() < step.command_times_s[changes[-1]] + 0.2:
         raise ValueError("the step response is cut short: no settled frames after the last step")
-    coarse = identify_delay(step.command_times_s, step.command_mm, t, x)
-    fine_L = coarse.dead_time_s + np.arange(-0.002, 0.00201, 0.0001)
-    fine_T = np.clip(coarse.lag_s + np.arange(-0.002, 0.00201, 0.0001), 0.0, None)
-    fit = identify_delay(step.command_times_s, step.command_mm, t, x, fine_L, np.unique(fine_T))
-    std_L, std_T = _delay_std(step, t, x, fit.dead_time_s, fit.lag_s)
-    # a frame averages the motion over its exposure, which the model's instants do not: the
-    # time a frame stands for is known to within an exposure
-    std_L = float(np.hypot(std_L, step.exposure_s))
-    command = fit.dead_time_s
+    coarse = identify_delay(
+        step.command_times_s,
+        step.command_mm,
+        t,
+        x,
+        interval_s=step.tick_s,
+        exposure_s=step.exposure_s,
+    )
+    L, T, cov = _fit_delay(step, t, x, coarse.dead_time_s, coarse.lag_s)
+    std_L = float(np.sqrt(cov[0, 0]))
+    std_total = float(np.sqrt(cov[0, 0] + cov[1, 1] + 2 * cov[0, 1]))
     prov = {
         "delays.command_s": Provenance(
             "measured",
-            "a commanded doublet of the camera over a still mark, followed in the 60 Hz frames; "
-            "the dead time from a command to the arm's motion",
+            "commanded doublets of the camera over a still mark, followed in the 60 Hz frames; "
+            "the dead time from a setpoint to the arm's reference reaching it",
             len(t),
             std_L,
         ),
@@ -586,10 +639,10 @@ def identify_delays(step: StepResponse, intrinsics: Intrinsics) -> tuple[Delays,
             "measured",
             "the same response: dead time + first-order lag",
             len(t),
-            float(np.hypot(std_L, std_T)),
+            std_total,
         ),
     }
-    return Delays(fit.dead_time_s + fit.lag_s, command), prov
+    return Delays(L + T, L), prov
 
 
 def commission(data: CommissioningData) -> Cell:

@@ -12,7 +12,8 @@ the commanded camera position along the image's X, before the first
 inspection image, across the belt so that the part's drift along the belt
 stays off it) is followed in the frames; the response is fitted by a
 first-order lag with dead time, ``x(t) = drift(t) - g * sum_k du_k s(t - t_k - L)``
-with ``s(tau) = 1 - exp(-tau / T)``, over a grid of (L, T), the drift a
+with ``s`` the lag's response to a setpoint change that the controller runs to
+linearly over one tick (:func:`step_response`), over a grid of (L, T), the drift a
 quadratic in time (the belt moves the part meanwhile). With the loop known,
 the servo separates the part's own motion from its corrections' effect (a
 disturbance observer, the Smith predictor's idea) and sends the camera where
@@ -69,12 +70,46 @@ class LoopDelay:
         return cls(d["dead_time"], d["lag"], d["gain"], d["fit_rms_mm"], int(d["frames"]))
 
 
-def step_response(tau: np.ndarray, lag_s: float) -> np.ndarray:
-    """s(tau): the first-order lag's response to a unit step at tau = 0."""
+def _primitive(tau: np.ndarray, lag_s: float, order: int) -> np.ndarray:
+    """The first-order lag's unit step response (``order`` 0) and its first and second
+    integrals over tau (1, 2); all zero before tau = 0."""
+    tau = np.maximum(np.asarray(tau, dtype=float), 0.0)
+    T = float(lag_s)
+    if T <= 0:
+        return (tau > 0).astype(float) if order == 0 else tau**order / (1 if order == 1 else 2)
+    rise = -np.expm1(-tau / T)  # 1 - exp(-tau / T), exact near 0
+    if order == 0:
+        return np.where(tau > 0, rise, 0.0)
+    if order == 1:
+        return tau - T * rise
+    return tau**2 / 2 - T * tau + T**2 * rise
+
+
+def step_response(
+    tau: np.ndarray, lag_s: float, interval_s: float = 0.0, exposure_s: float = 0.0
+) -> np.ndarray:
+    """s(tau): the first-order lag's response to a unit change of the setpoint, tau after
+    the setpoint's time plus the dead time.
+
+    With ``interval_s`` the controller runs its reference linearly between setpoints that
+    far apart (it reaches the new setpoint at tau = 0, having left the old one at
+    tau = -interval_s), and with ``exposure_s`` the response is averaged over an exposure
+    centred on tau, as a camera frame sees it. Both are exact: finite differences of the
+    step response's integrals.
+    """
+    # (shift, weight) of each primitive term: a divided difference per window, its lead
+    # edge the later one (the interpolation ends at tau = 0; the exposure is centred)
+    terms = [(0.0, 1.0)]
+    for width, lead in ((interval_s, interval_s), (exposure_s, exposure_s / 2)):
+        if width > 0:
+            terms = [
+                (s + d, w * sign / width)
+                for s, w in terms
+                for d, sign in ((lead, 1.0), (lead - width, -1.0))
+            ]
+    order = int(interval_s > 0) + int(exposure_s > 0)
     tau = np.asarray(tau, dtype=float)
-    if lag_s <= 0:
-        return (tau >= 0).astype(float)
-    return np.where(tau >= 0, 1.0 - np.exp(-np.maximum(tau, 0.0) / lag_s), 0.0)
+    return sum(w * _primitive(tau + s, lag_s, order) for s, w in terms)
 
 
 def identify_delay(
@@ -84,6 +119,8 @@ def identify_delay(
     frame_mm: np.ndarray,
     dead_times: np.ndarray | None = None,
     lags: np.ndarray | None = None,
+    interval_s: float = 0.0,
+    exposure_s: float = 0.0,
 ) -> LoopDelay:
     """Fit a first-order lag with dead time to an excitation and its observed response.
 
@@ -92,7 +129,8 @@ def identify_delay(
     the frames taken at ``frame_times``. For every (L, T) of the grid the
     response's gain and a quadratic drift are fitted by linear least squares;
     the (L, T) with the least residual wins. The grid: L from 0 to 100 ms and T
-    from 0 to 50 ms, in 1 ms steps, unless given.
+    from 0 to 50 ms, in 1 ms steps, unless given. ``interval_s`` and ``exposure_s``
+    as in :func:`step_response` (the controller's interpolation, the frames' exposure).
     """
     dead_times = np.arange(0.0, 0.1001, 0.001) if dead_times is None else dead_times
     lags = np.arange(0.0, 0.0501, 0.001) if lags is None else lags
@@ -108,7 +146,7 @@ def identify_delay(
     for L in dead_times:
         tau = tf[:, None] - tc[steps][None, :] - L
         for T in lags:
-            resp = step_response(tau, T) @ du[steps]
+            resp = step_response(tau, T, interval_s, exposure_s) @ du[steps]
             A = np.column_stack([drift, -resp])
             coef, *_ = np.linalg.lstsq(A, y, rcond=None)
             rss = float(np.sum((A @ coef - y) ** 2))
@@ -155,7 +193,9 @@ class VisualServo:
 
     def __post_init__(self):
         self.offset_mm = np.zeros((len(self.times), 3))
-        rate = 1.0 / (self.times[1] - self.times[0])
+        # the controller runs linearly between its setpoints, one tick apart
+        self._interval = float(self.times[1] - self.times[0])
+        rate = 1.0 / self._interval
         n_half = int(round(EXCITATION_HALF_S * rate))
         k0 = self.excite_from
         self._excitation = np.zeros(len(self.times))
@@ -194,14 +234,14 @@ class VisualServo:
         """The camera's executed correction at time t (image-plane mm), by the identified loop:
         the steps long past count whole (kept as one sum), the recent ones by the lag."""
         L, T = self.delay.dead_time_s, self.delay.lag_s
-        settled = t - L - 10.0 * T - 1e-3
+        settled = t - L - 10.0 * T - self._interval - 1e-3
         while self._steps and self._steps[0][0] < settled:
             self._done = self._done + self._steps.pop(0)[1]
         if not self._steps:
             return self._done.copy()
         ts = np.array([x for x, _ in self._steps])
         du = np.array([y for _, y in self._steps])
-        return self._done + step_response(t - ts - L, T) @ du
+        return self._done + step_response(t - ts - L, T, self._interval) @ du
 
     def on_frame(self, frame: Frame, tick: int) -> int | None:
         """Take one feedback frame (received at ``tick``); returns the first tick whose command
@@ -243,4 +283,6 @@ class VisualServo:
     def _identify(self) -> None:
         times = np.array([t for t, _ in self._samples])
         x = np.array([s[self._axis] for _, s in self._samples])
-        self.delay = identify_delay(self.times, self._excitation, times, x)
+        self.delay = identify_delay(
+            self.times, self._excitation, times, x, interval_s=self._interval
+        )

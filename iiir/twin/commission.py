@@ -46,7 +46,7 @@ from iiir.twin.scanner import ScannerModel
 MARKER_RADIUS_MM = 20.0
 #: Lateral positions of the marker's passes across the belt (mm from its centre line), the
 #: passes at each, and the scanner's rate while the marker crosses its field (Hz).
-MARKER_LATERAL_MM, MARKER_PASSES, MARKER_SCAN_HZ = (-90.0, 0.0, 90.0), 16, 2.0
+MARKER_LATERAL_MM, MARKER_PASSES, MARKER_SCAN_HZ = (-90.0, 0.0, 90.0), 32, 2.0
 #: The flat reference plate's top above the belt (mm, where parts lie) and its size.
 PLATE_HEIGHT_MM, PLATE_SIZE_MM, PLATE_SCANS = 50.0, (280.0, 200.0), 3
 TARGET = Checkerboard(columns=9, rows=6, square_mm=8.0)
@@ -136,9 +136,12 @@ def _sense(scanner: ScannerModel, points, dirs, rng) -> np.ndarray:
     return points
 
 
-def sphere_scan(scanner: ScannerModel, centre_in_scanner, radius, rng) -> np.ndarray:
-    """The scanner's points of a sphere (S): its rays' first hits that both cameras see."""
-    dirs = _directions(scanner)
+def sphere_scan(
+    scanner: ScannerModel, centre_in_scanner, radius, rng, dirs: np.ndarray | None = None
+) -> np.ndarray:
+    """The scanner's points of a sphere (S): its rays' first hits that both cameras see
+    (``dirs`` the scanner's ray directions, when already at hand)."""
+    dirs = scanner.ray_directions() if dirs is None else dirs
     c = np.asarray(centre_in_scanner, float)
     # only the rays that can meet the sphere
     cos_max = np.cos(np.arcsin(min(radius / np.linalg.norm(c), 1.0)) + 1e-3)
@@ -156,24 +159,13 @@ def sphere_scan(scanner: ScannerModel, centre_in_scanner, radius, rng) -> np.nda
     return _sense(scanner, p[keep], d[keep], rng)
 
 
-@lru_cache(maxsize=2)
-def _directions_cached(scanner: ScannerModel) -> np.ndarray:
-    return scanner.ray_directions()
-
-
-def _directions(scanner: ScannerModel) -> np.ndarray:
-    try:
-        return _directions_cached(scanner)
-    except TypeError:  # a scanner with array fields is not hashable
-        return scanner.ray_directions()
-
-
 def marker_scans(seed: int, errors: ErrorModel | None = None) -> tuple[MarkerScan, ...]:
     """The sphere marker carried through the scanner's field: ``MARKER_PASSES`` passes at
     each lateral position, one scan every 1 / ``MARKER_SCAN_HZ`` s while it is in view,
     each stamped by the scanner's clock."""
     e = errors or ErrorModel()
     scanner = ScannerModel()
+    dirs = scanner.ray_directions()
     belt = true_belt(e)
     s2r = scene.TRUE_SCANNER2ROBOT
     r2s = invert_transform(s2r)
@@ -194,7 +186,7 @@ def marker_scans(seed: int, errors: ErrorModel | None = None) -> tuple[MarkerSca
                     + MARKER_RADIUS_MM * belt.normal_in_robot
                     + si * belt.direction_in_robot
                 )
-                pts = sphere_scan(scanner, apply_transform(r2s, c_r), MARKER_RADIUS_MM, rng)
+                pts = sphere_scan(scanner, apply_transform(r2s, c_r), MARKER_RADIUS_MM, rng, dirs)
                 stamp = float(t + rng.normal(0.0, 0.0005))
                 out.append(MarkerScan(k, stamp, pts))
             k += 1
@@ -210,7 +202,7 @@ def plate_scans(seed: int) -> tuple[np.ndarray, ...]:
     n_s = r2s[:3, :3] @ np.array([0.0, 0.0, 1.0])
     p0 = apply_transform(r2s, np.array([*scene.SCANNER_ORIGIN_IN_ROBOT[:2], top]))
     h = n_s @ p0
-    dirs = _directions(scanner)
+    dirs = scanner.ray_directions()
     t = h / (dirs @ n_s)
     p = dirs * t[:, None]
     local = apply_transform(scene.TRUE_SCANNER2ROBOT, p)[:, :2] - scene.SCANNER_ORIGIN_IN_ROBOT[:2]

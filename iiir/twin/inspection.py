@@ -8,9 +8,10 @@ scan's points, the calibration experiment's measured pairs, the cell
 description, the camera's calibrated intrinsics) and
 :meth:`InspectionTwin.link`, a :class:`iiir.inspect.messages.CellLink`.
 
-The link runs the controller at the camera's 60 Hz. A joint command reaches
-the arm after the controller's latency, the joints follow it through a
-first-order servo lag, the encoders quantise what they read, and the camera's
+The link runs the controller at the camera's 60 Hz. The controller runs linearly
+between its joint setpoints, which reach the arm after its latency; the joints
+follow that continuous command through a first-order servo lag (exactly, between
+ticks too, where an exposure sees them), the encoders quantise what they read, and the camera's
 actual pose is the forward kinematics of the executed joints on the real arm
 (with its joint zero offsets). Every 60 Hz frame is rendered from that pose
 and the part's true pose (exposure with motion blur, the lighting, noise) and
@@ -66,32 +67,15 @@ class _Truth:
 
 @functools.lru_cache(maxsize=8)
 def true_loop_delay(latency_s: float, servo_tau_s: float) -> dict[str, float]:
-    """The loop's delay as the link's own dynamics have it: a doublet of commands through the
-    latency, the controller's interpolation and the servo's lag, fitted noise-free by the same
-    model the methods identify (dead time, first-order lag; 0.1 ms grid)."""
-    from iiir.inspect.servo import identify_delay
-
-    dt = 1.0 / RATE_HZ
-    times = np.arange(0.0, 2.4, dt)
-    u = np.zeros(len(times))
-    n = int(round(0.15 * RATE_HZ))
-    for k0 in (int(0.3 * RATE_HZ), int(1.0 * RATE_HZ), int(1.7 * RATE_HZ)):
-        u[k0 : k0 + n], u[k0 + n : k0 + 2 * n] = 0.5, -0.5
-    a = np.exp(-dt / servo_tau_s) if servo_tau_s > 0 else 0.0
-
-    def delayed(t):
-        idx = (t - latency_s - times[0]) * RATE_HZ
-        i = int(np.clip(np.floor(idx), 0, len(times) - 1))
-        f = float(np.clip(idx - i, 0.0, 1.0)) if i < len(times) - 1 else 0.0
-        return u[i] * (1 - f) + u[min(i + 1, len(times) - 1)] * f
-
-    q = np.zeros(len(times))
-    q[0] = delayed(times[0])
-    for k in range(1, len(times)):
-        q[k] = a * q[k - 1] + (1 - a) * delayed(times[k - 1])
-    grid = np.arange(0.0, 0.1, 0.0001)
-    fit = identify_delay(times, u, times[1:-1], -q[1:-1], grid, np.arange(0.0, 0.05, 0.0001))
-    return {"dead_time": fit.dead_time_s, "lag": fit.lag_s, "total": fit.dead_time_s + fit.lag_s}
+    """The loop's delay as the link's own dynamics have it. The link is the model the methods
+    identify (the setpoints run linearly, delayed by the latency, through the servo's
+    first-order lag: :func:`iiir.inspect.servo.step_response`), so its dead time is the
+    latency and its lag the servo's time constant, exactly."""
+    return {
+        "dead_time": float(latency_s),
+        "lag": float(servo_tau_s),
+        "total": float(latency_s + servo_tau_s),
+    }
 
 
 class InspectionTwin:
@@ -222,15 +206,12 @@ class _Link:
         self._true_mark: list[tuple[float, np.ndarray]] = []
 
     def start(self, times_s: np.ndarray, joints: np.ndarray, inspection_times_s) -> None:
-        tr = self._twin._truth
         self._t = np.asarray(times_s, dtype=float)
         self._q_cmd = np.array(joints, dtype=float)
         self._inspect = {int(round((t - self._t[0]) * self.rate_hz)) for t in inspection_times_s}
         n = len(self._t)
         self._q_act = np.zeros_like(self._q_cmd)
         self._k = -1
-        dt = 1.0 / self.rate_hz
-        self._a = np.exp(-dt / tr.errors.servo_tau_s) if tr.errors.servo_tau_s > 0 else 0.0
         self._stamp_rng = np.random.default_rng(self._twin.seed + 13)
         self._n = n
         self._true_mark: list[tuple[float, np.ndarray]] = []
@@ -252,12 +233,35 @@ class _Link:
         f = float(np.clip(idx - i, 0.0, 1.0)) if i < self._n - 1 else 0.0
         return self._q_cmd[i] * (1 - f) + self._q_cmd[min(i + 1, self._n - 1)] * f
 
+    def _follow(self, q0: np.ndarray, s0: float, s1: float) -> np.ndarray:
+        """The joints at s1 from q0 at s0: the servo's first-order lag, exact for the command,
+        which runs linearly between the delayed setpoints (one piece between two of them)."""
+        tr = self._twin._truth
+        T, lat = tr.errors.servo_tau_s, tr.errors.latency_s
+        t0 = self._t[0]
+        # where the delayed command bends: each setpoint's time plus the latency
+        j0 = int(np.floor((s0 - lat - t0) * self.rate_hz)) + 1
+        j1 = int(np.ceil((s1 - lat - t0) * self.rate_hz)) - 1
+        bends = [t0 + j / self.rate_hz + lat for j in range(max(j0, 0), min(j1, self._n - 1) + 1)]
+        edges = [s0, *(b for b in bends if s0 < b < s1), s1]
+        q, xa = np.array(q0, dtype=float), self._delayed(s0)
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            xb = self._delayed(b)
+            if T <= 0:
+                q = xb
+            else:
+                m = (xb - xa) / (b - a)
+                q = xb - m * T + (q - xa + m * T) * np.exp(-(b - a) / T)
+            xa = xb
+        return q
+
     def _joints_at(self, t: float) -> np.ndarray:
-        """The executed joints at time t (linear between ticks)."""
+        """The executed joints at time t, from the last executed tick before it."""
         idx = (t - self._t[0]) * self.rate_hz
-        i = int(np.clip(np.floor(idx), 0, max(self._k - 1, 0)))
-        f = float(np.clip(idx - i, 0.0, 1.0))
-        return self._q_act[i] * (1 - f) + self._q_act[min(i + 1, self._k)] * f
+        i = int(np.clip(np.floor(idx), 0, max(self._k, 0)))
+        if t <= self._t[i]:
+            return self._q_act[i].copy()
+        return self._follow(self._q_act[i], self._t[i], t)
 
     def _model2camera(self, t: float) -> np.ndarray:
         twin = self._twin
@@ -275,9 +279,7 @@ class _Link:
         if k == 0:
             self._q_act[0] = self._delayed(t)
         else:
-            # the servo's exact first-order response to a command held over the tick
-            prev = self._delayed(self._t[k - 1])
-            self._q_act[k] = self._a * self._q_act[k - 1] + (1 - self._a) * prev
+            self._q_act[k] = self._follow(self._q_act[k - 1], self._t[k - 1], t)
         frames = []
         j = k - 1  # the frame exposed at the previous tick is read out by now
         dt = 1.0 / self.rate_hz

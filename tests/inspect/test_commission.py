@@ -4,6 +4,7 @@ its own uncertainty states, and refuses data it cannot use in one line."""
 import dataclasses
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -87,9 +88,56 @@ def test_the_five_hand_eye_methods_and_the_refinement_all_run_the_least_spread_w
     assert out["refined"]["rms_px"] < 1.0
 
 
-def test_the_delays_are_identified_within_2_ms(cell, truth):
-    assert abs(cell.delays.loop_s - truth.delays.loop_s) < 0.002
-    assert abs(cell.delays.command_s - truth.delays.command_s) < 0.002
+def test_the_delays_are_identified_within_their_own_uncertainty(cell, truth):
+    """The twin's link is the identified model (a setpoint run to linearly, its latency, the
+    servo's lag), so its truth is exact: the goal is 2 ms, the fit's own std about 0.1 ms."""
+    for key, got, true in (
+        ("delays.loop_s", cell.delays.loop_s, truth.delays.loop_s),
+        ("delays.command_s", cell.delays.command_s, truth.delays.command_s),
+    ):
+        std = cell.provenance[key].std
+        assert std < 0.0005 and abs(got - true) < min(0.002, 4 * std), key
+    assert truth.delays.command_s == pytest.approx(0.0173)
+
+
+def _pass(k: int, lateral: float, speed: float, cut: bool) -> list:
+    """One pass of a sphere (radius 20 mm) carried along x at 900 mm from a viewpoint at the
+    origin, 7 scans 0.5 s apart of the cap facing it; with ``cut`` the first and last scans
+    are caps cut in half by the field's edges, their centres 5 mm into the field."""
+    d = np.random.default_rng(k).normal(size=(3000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    out = []
+    for i, t in enumerate(np.arange(7) * 0.5):
+        c = np.array([-90.0 + speed * t, lateral, 900.0])
+        cap = d[d @ (c / np.linalg.norm(c)) < -0.2]
+        pts = c + 20.0 * cap
+        if cut and i in (0, 6):  # what is left leans the centre into the field
+            inward = 1.0 if i == 0 else -1.0
+            pts = pts[inward * (pts[:, 0] - c[0]) > 0] + [5.0 * inward, 0.0, 0.0]
+        out.append(ic.MarkerScan(k, float(t), pts))
+    return out
+
+
+def test_a_cap_cut_by_the_fields_edge_is_left_out_of_the_belt():
+    scans = tuple(s for k, y in enumerate((-60.0, 0.0, 60.0)) for s in _pass(k, y, 30.0, True))
+    belt, _ = ic.fit_belt(scans, np.eye(4), 20.0, np.zeros(3))
+    assert belt.speed_mm_s == pytest.approx(30.0, rel=1e-6)
+    np.testing.assert_allclose(belt.direction_in_robot, [1.0, 0.0, 0.0], atol=1e-6)
+
+
+def test_the_lens_uncertainty_holds_the_richer_models_change(data):
+    """fx's std is at least how far fitting k2 beside k1 moves it (the lens model's own
+    uncertainty), and at least the fit's formal std."""
+    intr, used, *_, std = ic.calibrate_intrinsics(
+        data.target_views, data.target, data.image_size_px
+    )
+    obj = data.target.corners_mm().astype(np.float32)
+    img = [c.reshape(-1, 1, 2).astype(np.float32) for _, c in used]
+    _, K2, *_ = cv2.calibrateCamera(
+        [obj] * len(img), img, data.image_size_px, None, None, flags=ic.RICHER_FLAGS
+    )
+    assert std[0] >= abs(K2[0, 0] - intr.fx) and std[1] >= abs(K2[1, 1] - intr.fy)
+    assert abs(K2[0, 0] - intr.fx) > 0  # the twin's lens has a k2 the k1 model leaves out
 
 
 def test_every_value_says_where_it_came_from(cell):

@@ -327,3 +327,46 @@ def test_cli_inspect_where_no_inspection_is_possible_exits_1(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["status"] in ("unreachable", "too_late") and out["reason"]
     assert json.loads((tmp_path / "summary.json").read_text())["status"] == out["status"]
+
+
+def test_the_interpolated_step_response_is_the_lags_response_to_the_ramp():
+    """step_response with the controller's interpolation and a frame's exposure against a
+    direct integration of the lag, dT/dt = (x - y) / T, on a 1 us grid."""
+    from iiir.inspect.servo import step_response
+
+    T, dt, e = 0.008, 1 / 60, 0.002
+    s = np.arange(-0.03, 0.08, 1e-6)
+    x = np.clip((s + dt) / dt, 0.0, 1.0)  # the reference: from the old setpoint to the new
+    a = np.exp(-1e-6 / T)
+    m = np.diff(x) / 1e-6
+    y = np.zeros_like(s)
+    for i in range(1, len(s)):  # exact over each piece of the piecewise-linear input
+        y[i] = x[i] - m[i - 1] * T + (y[i - 1] - x[i - 1] + m[i - 1] * T) * a
+    tau = np.linspace(-0.02, 0.06, 41)
+    np.testing.assert_allclose(step_response(tau, T, dt), np.interp(tau, s, y), atol=1e-5)
+    window = [np.interp(t + np.linspace(-e / 2, e / 2, 2001), s, y).mean() for t in tau]
+    np.testing.assert_allclose(step_response(tau, T, dt, e), window, atol=1e-5)
+    # no lag: the reference itself; no interpolation: the plain step response
+    np.testing.assert_allclose(step_response(tau, 0.0, dt), np.clip((tau + dt) / dt, 0, 1))
+    np.testing.assert_allclose(step_response(tau, T), np.where(tau > 0, 1 - np.exp(-tau / T), 0))
+
+
+def test_the_links_arm_moves_as_the_model_between_ticks_too(plate):
+    """The twin's arm, commanded a setpoint step, follows the interpolated reference through
+    its lag with the twin's latency and time constant at any instant, ticks and between."""
+    from iiir.inspect.servo import step_response
+    from iiir.twin.inspection import InspectionTwin
+
+    twin = InspectionTwin(plate, seed=1)
+    link = twin.link()
+    e = twin._truth.errors
+    times = np.arange(0.0, 0.5, 1 / 60)
+    joints = np.zeros((len(times), 6))
+    joints[10:, 2] = 0.01  # one joint's setpoint steps at tick 10
+    link.start(times, joints, [])
+    for _ in range(len(times) - 2):
+        link.advance()
+    t = np.linspace(0.1, 0.3, 57)
+    got = np.array([link._joints_at(x)[2] for x in t])
+    want = 0.01 * step_response(t - times[10] - e.latency_s, e.servo_tau_s, 1 / 60)
+    np.testing.assert_allclose(got, want, atol=1e-12)
