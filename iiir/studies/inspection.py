@@ -193,6 +193,21 @@ def error_budget(
     return out
 
 
+def oracle_budget(
+    part: Part,
+    seeds: Iterable[int],
+    lighting: Lighting | None = None,
+    max_images: int | None = None,
+) -> tuple[float, float]:
+    """:func:`error_budget`'s "all" case for the improved method told the twin's truth
+    (:data:`ORACLE`): the pooled mean relative speed (mm/s) and mean area error (%)."""
+    seeds = list(seeds)
+    tasks = [(part, s, ORACLE, ErrorModel(), lighting, max_images) for s in seeds]
+    runs = map_tasks(_inspection_task, tasks, desc="error budget, oracle")
+    t = pooled_table2([r for r in runs if r.ok])
+    return t["relative_speed_mm_s"]["average"], t["area_error_percent"]["average"]
+
+
 def misalignment_blur(
     part: Part, deltas_deg: Sequence[float], seeds: Iterable[int], max_images: int | None = None
 ) -> list[float]:

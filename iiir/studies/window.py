@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Iterable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -20,6 +21,7 @@ from iiir.parts.library import Part
 from iiir.parts.library import load_part as load_part
 from iiir.studies.summary import summary_row
 from iiir.twin.cell import twin_cell as twin_cell
+from iiir.twin.commission import truth_cell
 from iiir.twin.scanner import scan_part as scan_part
 
 #: The columns of :func:`window_trials`' rows.
@@ -94,10 +96,38 @@ def follow_path(robot, times_s, path, rate_hz: float):
     return times_s, path, ik, vel
 
 
-def window_records(plan, rows: np.ndarray, speed: float) -> list[dict[str, Any]]:
+def oracle_windows(
+    part: Part,
+    cell,
+    robot_name: str,
+    settings,
+    seeds: Iterable[int],
+    speed_mm_s: float,
+    working_range_x_mm: tuple[float, float],
+) -> np.ndarray:
+    """:func:`window_trials` at one belt speed with the planner told the twin's truth (its
+    belt, noise and camera) in place of the commissioned cell, the same calibration
+    (``cell``'s scanner2robot) kept: the oracle beside the headline."""
+    oracle = replace(truth_cell(), scanner2robot=cell.scanner2robot)
+    rows, _ = window_trials(
+        part, oracle, robot_name, settings, seeds, (speed_mm_s,), working_range_x_mm
+    )
+    return rows
+
+
+def window_records(
+    plan, rows: np.ndarray, speed: float, oracle_rows: np.ndarray | None = None
+) -> list[dict[str, Any]]:
     """Notebook 04's rows of SUMMARY.md: the belt speed, the bundled placement's box and
-    robot windows, the median durations over placements at ``speed``."""
+    robot windows, the median durations over placements at ``speed`` (and the robot
+    window's told the truth, :func:`oracle_windows`)."""
     at = rows[rows[:, 0] == speed]
+    told = "box against robot window"
+    if oracle_rows is not None:
+        told += (
+            "; improved told the commissioned cell; told the truth (oracle): "
+            f"{float(np.nanmedian(oracle_rows[:, 6])):.4f}"
+        )
     return [
         summary_row(
             "belt speed V",
@@ -124,7 +154,7 @@ def window_records(plan, rows: np.ndarray, speed: float) -> list[dict[str, Any]]
             None,
             float(np.nanmedian(at[:, 3])),
             float(np.nanmedian(at[:, 6])),
-            "box against robot window",
+            told,
         ),
     ]
 
