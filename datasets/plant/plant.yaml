@@ -1,6 +1,7 @@
-# The demo plant: two inspection stations (the IIIR cell's twin) that can take over each
-# other's parts, and one pick station (Kwon's conveyor cell's twin). Each part is inspected,
-# then picked. Everything listens on 127.0.0.1 only. The secrets (passwords, certificates)
+# The demo plant: two inspection stations (the IIIR cell's twin) that take over each other's
+# parts, and one pick station (Kwon's conveyor cell's twin); insp2 is equipped to run the pick
+# cell too, and takes its steps over when pick1 does not serve. Each part is inspected, then
+# picked. Everything listens on 127.0.0.1 only. The secrets (passwords, certificates)
 # are generated in .secrets/ beside this file at first use and never committed.
 stations:
   - name: insp1
@@ -12,6 +13,7 @@ stations:
   - name: insp2
     endpoint: opc.tcp://127.0.0.1:48402/iiir/
     cell: inspect
+    can_run: [pick]
     variables: {area_error_percent: 0.0}
     signals: {door_open: false}
     supervise: {mode: periodic, interval_ms: 100}

@@ -60,9 +60,12 @@ def add_commands(sub) -> None:
         "station",
         help="serve a station of the plant over OPC UA (Borangiu et al., section 7)",
         description="Serve one station of PLANT.yaml (or several, comma-separated) at its "
-        "endpoint: its variables and signals, and the methods Abort, Kill, Detach, Execute and "
-        "Call; Execute('process', ...) runs its twin cell's work on a part. Authenticated users "
-        "only; secrets are generated beside the plant file at first use.",
+        "endpoint: its variables and signals, and the methods Abort, Kill(task), Detach, "
+        "Execute and Call; Execute('process', job) runs the job's cell program on a part (its "
+        "own cell's, or one it is equipped for: can_run). Clients only by a certificate in "
+        "the plant's trust list and a user's password, over a signed and encrypted channel; "
+        "each refusal is one line in its log. Secrets are generated beside the plant file at "
+        "first use.",
     )
     p.add_argument("--config", metavar="PLANT.yaml", required=True)
     p.add_argument("--name", required=True, help="the station's name (or names, a,b,c)")
@@ -85,8 +88,9 @@ def add_commands(sub) -> None:
     p = sub.add_parser(
         "status",
         help="print the status database as JSON",
-        description="Print STATUS.sqlite: parts (total, done, in_flight, queued, lost), "
-        "stations (name, state), and the latest events and actions.",
+        description="Print STATUS.sqlite: parts (total, done, in_flight, queued, lost, "
+        "done_twice, and items: each part's steps with the cell, station, program, result and "
+        "attempt), stations (name, state), and the latest events and actions.",
     )
     p.add_argument("--db", metavar="STATUS.sqlite", required=True)
     p.add_argument("--events", type=int, default=200, help="how many events and actions")

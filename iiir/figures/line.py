@@ -2,9 +2,19 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 
 import matplotlib.pyplot as plt
+
+
+def _token(detail) -> str:
+    """The job's token (part#step#attempt#program) of a "started part" event's detail."""
+    try:
+        d = json.loads(detail) if isinstance(detail, str) else detail
+    except ValueError:
+        d = detail
+    return str(d.get("token", "")) if isinstance(d, dict) else str(d).strip('"')
 
 
 def plant_timeline(
@@ -21,7 +31,7 @@ def plant_timeline(
         if s not in row:
             continue
         if kind == "station: started part":
-            open_work[s] = (t, str(e["detail"]).strip('"'))
+            open_work[s] = (t, _token(e["detail"]))
         elif kind in ("station: done part", "station: aborted") and s in open_work:
             start, token = open_work.pop(s)
             color = "tab:green" if kind == "station: done part" else "tab:red"

@@ -127,8 +127,11 @@ async def session(
     user: str | None = None,
     password: str | None = None,
     secure: bool = True,
+    certificate: str | Path | None = None,
+    private_key: str | Path | None = None,
 ):
-    """A connected asyncua client of a station (the supervisor's credentials by default)."""
+    """A connected asyncua client of a station (the supervisor's credentials by default;
+    another client certificate and key where given; no security at all without ``secure``)."""
     from asyncua import Client, ua
     from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
@@ -148,8 +151,8 @@ async def session(
         d = sec["dir"]
         await client.set_security(
             SecurityPolicyBasic256Sha256,
-            certificate=str(d / "supervisor.der"),
-            private_key=str(d / "supervisor.pem"),
+            certificate=str(certificate or d / "supervisor.der"),
+            private_key=str(private_key or d / "supervisor.pem"),
             server_certificate=str(d / f"{station}.der"),
             mode=ua.MessageSecurityMode.SignAndEncrypt,
         )

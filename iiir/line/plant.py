@@ -4,15 +4,19 @@ and its secrets.
 ``stations``: each with ``name``, ``endpoint`` (``opc.tcp://127.0.0.1:PORT``), ``cell``
 (``inspect`` or ``pick``), ``variables`` and ``signals`` (extra items to supervise beside the
 standard ones), ``supervise`` (``{mode: periodic, interval_ms: N}`` or ``{mode: permanent}``),
-and optionally ``takes_over`` (other cells it can run when their station fails) and ``work``
-(``{mode: twin}``, the cell twin's real work, or ``{mode: simulated, seconds: S}``).
+and optionally ``can_run`` (the other cells it is equipped to run: it takes over their
+steps when none of their own stations serves) and ``work`` (``{mode: twin}``, the cell twin's
+real work, or ``{mode: simulated, seconds: S}``). A cell's work is its program
+(:data:`CELL_PROGRAMS`): a station that takes over runs the victim's cell's program.
 ``rules``: each a ``when`` (an expression, :mod:`iiir.line.rules`) and a ``do`` (an ordered list of
 actions). ``batch``: ``parts`` and ``route`` (the cells each part goes through).
 ``security``: ``policy``, ``users`` and where the generated ``secrets`` live.
 ``supervisor``: ``keepalive_ms`` and ``stall_s``.
 
 A bad file fails at load with one line naming the field. The secrets (passwords, each
-station's certificate and key, the supervisor's) are generated at first use, never committed.
+station's certificate and key, the supervisor's, and the stations' trust list: the
+certificates a station accepts clients by) are generated at first use beside the plant file
+(folders 0700, files 0600), never committed.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ STANDARD_VARIABLES = {
     "cycle_time_s": 0.0,
     "heartbeat": 0,
     "done_token": "",
+    "event_epoch": "",
     "event_seq": 0,
     "event_log": "[]",
 }
@@ -53,14 +58,14 @@ class StationSpec:
     signals: dict[str, bool] = field(default_factory=dict)
     mode: str = "periodic"
     interval_ms: int = 250
-    takes_over: tuple[str, ...] = ()
+    also_runs: tuple[str, ...] = ()  # ``can_run`` in the plant file: other cells it can run
     work_mode: str = "twin"
     work_seconds: float = 0.0
     load_variables: int = 0
     load_rate_hz: float = 0.0
 
     def can_run(self, cell: str) -> bool:
-        return cell == self.cell or cell in self.takes_over
+        return cell == self.cell or cell in self.also_runs
 
     def items(self) -> list[str]:
         """Every item the supervisor follows on this station."""
@@ -100,6 +105,9 @@ class Plant:
 
 
 Cell = Literal["inspect", "pick"]
+#: Each cell's program: what a station runs for a step of that cell, on its own cell or on
+#: one it takes over.
+CELL_PROGRAMS: dict[str, str] = {"inspect": "inspect_plate", "pick": "pick_from_belt"}
 Action = Literal["Abort", "Kill", "Detach", "Execute", "Call", "takeover", "log"]
 Policy = Literal["Basic256Sha256_SignAndEncrypt", "Basic256Sha256_Sign"]
 Role = Literal["supervisor", "viewer"]
@@ -129,7 +137,7 @@ class StationFile(FileModel):
     variables: dict[Identifier, bool | int | float | str] = {}
     signals: dict[Identifier, bool] = {}
     supervise: SuperviseFile = SuperviseFile(mode="periodic", interval_ms=250)
-    takes_over: list[Cell] = []
+    can_run: list[Cell] = []
     work: WorkFile = WorkFile(mode="twin")
     load: LoadFile = LoadFile()
 
@@ -225,7 +233,7 @@ def load_plant(path: str | Path) -> Plant:
                 dict(s.signals),
                 s.supervise.mode,
                 interval,
-                tuple(s.takes_over),
+                tuple(c for c in s.can_run if c != s.cell),
                 s.work.mode,
                 float(s.work.seconds),
                 s.load.variables,
@@ -283,13 +291,34 @@ def ensure_secrets(plant: Plant) -> dict[str, Any]:
     names = [s.name for s in plant.stations] + ["supervisor"]
     if not (d / "passwords.yaml").is_file() or any(not (d / f"{n}.der").is_file() for n in names):
         _generate(plant, d, names)
+    trust_list(d)
     pw = yaml.safe_load((d / "passwords.yaml").read_text())
     missing = [u for u in plant.users if u not in pw]
     if missing:
         raise ValueError(
             f"the secrets in {d} hold no password for {missing[0]}; delete them to regenerate"
         )
-    return {"passwords": pw, "dir": d}
+    return {"passwords": pw, "dir": d, "trusted": d / TRUSTED}
+
+
+#: The stations' trust list in the secrets folder: the client certificates a station accepts.
+TRUSTED = "trusted"
+
+
+def trust_list(d: Path) -> Path:
+    """The trust list in the secrets folder ``d`` (folder 0700, files 0600): the supervisor's
+    certificate, the one client every station accepts. Written where missing (secrets made
+    before it); a certificate put there by hand is kept."""
+    t = d / TRUSTED
+    t.mkdir(mode=0o700, exist_ok=True)
+    os.chmod(t, 0o700)
+    cert = t / "supervisor.der"
+    if not cert.is_file():
+        tmp = t / ".supervisor.der.tmp"
+        tmp.write_bytes((d / "supervisor.der").read_bytes())
+        os.chmod(tmp, 0o600)
+        os.replace(tmp, cert)
+    return t
 
 
 def _generate(plant: Plant, d: Path, names: list[str]) -> None:
@@ -327,6 +356,7 @@ def _generate(plant: Plant, d: Path, names: list[str]) -> None:
         (tmp / f"{n}.der").write_bytes(cert.public_bytes(encoding=Encoding.DER))
     for f in tmp.iterdir():
         os.chmod(f, 0o600)
+    trust_list(tmp)
     try:
         os.rename(tmp, d)
     except OSError:  # another process made them first (or an old set is there): keep those

@@ -1,15 +1,19 @@
 """A station of the supervised line as an OPC UA server (asyncua) (Borangiu et al., section 7).
 
 It exposes its variables and signals (``state``, ``busy``, ``fault``, ``part_id``,
-``cycle_time_s``, ``heartbeat``, ``done_token``, its event log, and the plant file's own) and
-the methods the paper's server commands: ``Abort``, ``Kill(task)``, ``Detach``,
-``Execute(program, args)`` and ``Call(program, args)``. ``Execute("process", ...)`` runs its
-twin cell's work on one part (an inspection of the plate, or a pick from the belt), or a
-simulated stand-in of set length.
+``cycle_time_s``, ``heartbeat``, ``done_token``, its event log with this run's epoch, and the
+plant file's own) and the methods the paper's server commands: ``Abort``, ``Kill(task)``,
+``Detach``, ``Execute(program, args)`` and ``Call(program, args)``. ``Execute("process",
+job)`` runs one step of a part: the job names the cell and its program
+(:data:`iiir.line.plant.CELL_PROGRAMS`), which the station runs if it is equipped for that cell
+(its own, or one of ``can_run``): the twin cell's work (an inspection of the plate, or a pick
+from the belt), or a simulated stand-in of set length. Each accepted job is a numbered task;
+``Kill(n)`` stops task n (``Kill(0)`` whichever runs).
 
-Security: only authenticated users (username and password, over Basic256Sha256 with
-SignAndEncrypt by default); anonymous sessions are refused; the viewer role reads and
-subscribes, only the supervisor's role may write or call.
+Security: the station offers Basic256Sha256 with SignAndEncrypt (or Sign) only, and accepts a
+client only by a certificate in the plant's trust list (valid now, its URI matching) and a
+user's password; the viewer role reads and subscribes, only the supervisor's role may write or
+call. Every refusal is one line in the station's log (its stderr).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import json
 import logging
 import math
 import os
+import secrets
 import signal
 import sys
 import time
@@ -28,10 +33,19 @@ from datetime import UTC, datetime
 from typing import Any
 
 from asyncua import Server, ua
+from asyncua.common.utils import ServiceError
 from asyncua.crypto.permission_rules import USER_TYPES as _USER_TYPES
 from asyncua.crypto.permission_rules import PermissionRuleset, User, UserRole
+from asyncua.crypto.truststore import TrustStore
+from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
 
-from iiir.line.plant import STANDARD_VARIABLES, Plant, StationSpec, ensure_secrets
+from iiir.line.plant import (
+    CELL_PROGRAMS,
+    STANDARD_VARIABLES,
+    Plant,
+    StationSpec,
+    ensure_secrets,
+)
 
 #: A station's work on one part: ``work(cell, part) -> result`` (a module-level function, run
 #: in the station's worker process), the cell's own program. The command line hands the
@@ -39,6 +53,8 @@ from iiir.line.plant import STANDARD_VARIABLES, Plant, StationSpec, ensure_secre
 Work = Callable[[str, int], dict]
 
 NAMESPACE = "urn:iiir:plant"
+#: The station's own log: one line per refused client, on its stderr.
+log = logging.getLogger("iiir.station")
 EVENT_LOG_SIZE = 200
 HEARTBEAT_S = 0.1
 _READ_ONLY = {
@@ -66,22 +82,66 @@ class _Rules(PermissionRuleset):
 
 
 class _Users:
+    """The plant's users: a password each (compared in constant time), a role each, over a
+    secured channel only (asyncua would activate a session over security mode None, where the
+    channel carries no client certificate). Anonymous tokens reach this check only so that it
+    can refuse them with its log line."""
+
     def __init__(self, plant: Plant, passwords: dict[str, str]):
         self.roles = plant.users
         self.passwords = passwords
 
     def get_user(self, iserver, username=None, password=None, certificate=None):
-        if username is None or username not in self.roles:
+        if not certificate:  # the session's channel carries none: security mode None
+            log.warning(
+                "refused a client: security mode None (a signed, encrypted channel is required)"
+            )
             return None
-        if password != self.passwords.get(username):
+        if username is None:
+            log.warning("refused a client: anonymous (a user and password are required)")
+            return None
+        if username not in self.roles:
+            log.warning("refused a client: unknown user %r", username)
+            return None
+        given = password.encode() if isinstance(password, str) else (password or b"")
+        if not secrets.compare_digest(given, self.passwords.get(username, "").encode()):
+            log.warning("refused a client: wrong password for user %r", username)
             return None
         role = UserRole.Admin if self.roles[username] == "supervisor" else UserRole.User
         return User(role=role, name=username)
 
 
+class _Trust:
+    """The client certificate check: asyncua's :class:`CertificateValidator` against the
+    plant's trust list (valid now, its URI the client's, trusted), each refusal logged."""
+
+    def __init__(self, trusted):
+        self.store = TrustStore([trusted], [])
+        self.check = CertificateValidator(
+            CertificateValidatorOptions.TIME_RANGE
+            | CertificateValidatorOptions.URI
+            | CertificateValidatorOptions.TRUSTED
+            | CertificateValidatorOptions.PEER_CLIENT,
+            self.store,
+        )
+
+    async def __call__(self, cert, app_description) -> None:
+        try:
+            await self.check(cert, app_description)
+        except ServiceError as exc:
+            name = ua.StatusCode(exc.code).name
+            log.warning(
+                "refused a client: certificate %s of %s (%s)",
+                cert.subject.rfc4514_string(),
+                app_description.ApplicationUri,
+                name,
+            )
+            raise
+
+
 def quiet_asyncua() -> None:
     """asyncua's own log lines (refused sessions, closed sockets) stay off stderr."""
-    for name in ("asyncua", "asyncio"):
+    for name in ("asyncua", "asyncuagds", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
@@ -110,7 +170,9 @@ class Station:
         self.values: dict[str, Any] = {}
         self.events: list[dict] = []
         self.seq = 0
+        self.epoch = secrets.token_hex(8)  # this run's: a restarted station's events are new
         self.work: asyncio.Task | None = None
+        self.task = 0  # the running (or last) task's number
         self.token = ""
         self.aborted = False
         self.detached = False
@@ -134,7 +196,10 @@ class Station:
         self.server.set_endpoint(self.spec.endpoint)
         policy = getattr(ua.SecurityPolicyType, self.plant.policy)
         self.server.set_security_policy([policy], permission_ruleset=_Rules())
-        self.server.set_security_IDs(["Username"])
+        self.server.set_security_IDs(["Anonymous", "Username"])  # anonymous: refused, logged
+        trust = _Trust(sec["trusted"])
+        await trust.store.load()
+        self.server.set_certificate_validator(trust)
         await self.server.load_certificate(str(d / f"{self.spec.name}.der"))
         await self.server.load_private_key(str(d / f"{self.spec.name}.pem"))
         idx = await self.server.register_namespace(NAMESPACE)
@@ -151,7 +216,8 @@ class Station:
         await obj.add_method(idx, "Execute", self._execute, [S, S], [S])
         await obj.add_method(idx, "Call", self._call, [S, S], [S])
         await self.server.start()
-        await self._event("started", {"cell": self.spec.cell})
+        await self._set("event_epoch", self.epoch)
+        await self._event("started", {"cell": self.spec.cell, "can_run": self._cells()})
 
     async def serve(self, seconds: float | None = None) -> None:
         """Run until cancelled (or for ``seconds``): the heartbeat and any load variables."""
@@ -191,9 +257,14 @@ class Station:
             await self._set(k, v)
         await self._set("state", state)
 
+    def _cells(self) -> list[str]:
+        return [self.spec.cell, *self.spec.also_runs]
+
     async def _event(self, kind: str, detail: Any = "") -> None:
         self.seq += 1
-        self.events.append({"seq": self.seq, "t": time.time(), "kind": kind, "detail": detail})
+        self.events.append(
+            {"epoch": self.epoch, "seq": self.seq, "t": time.time(), "kind": kind, "detail": detail}
+        )
         del self.events[:-EVENT_LOG_SIZE]
         await self._set("event_log", json.dumps(self.events))
         await self._set("event_seq", self.seq)
@@ -209,10 +280,17 @@ class Station:
         return [ua.Variant("aborted", ua.VariantType.String)]
 
     async def _kill(self, parent, task):
-        task = _value(task)
+        """Kill task ``task`` (0: whichever runs); another task's number is refused and the
+        running work goes on."""
+        task = int(_value(task))
+        running = self.work is not None and not self.work.done()
+        if task not in (0, self.task) or not running:
+            what = f"task {self.task} runs" if running else "no task runs"
+            return [ua.Variant(f"refused: no task {task} to kill ({what})", ua.VariantType.String)]
+        killed = self.task
         await self._abort(parent)
-        await self._event("killed", {"task": int(task)})
-        return [ua.Variant(f"task {int(task)} killed", ua.VariantType.String)]
+        await self._event("killed", {"task": killed})
+        return [ua.Variant(f"task {killed} killed", ua.VariantType.String)]
 
     async def _detach(self, parent):
         self.detached = True
@@ -233,10 +311,22 @@ class Station:
         try:
             job = json.loads(args)
             part, step, attempt = int(job["part"]), int(job["step"]), int(job["attempt"])
+            cell, program = str(job["cell"]), str(job["program"])
         except (ValueError, KeyError, TypeError):
             return [
                 ua.Variant(
-                    "refused: args must be JSON with part, step, attempt", ua.VariantType.String
+                    "refused: args must be JSON with part, step, attempt, cell, program",
+                    ua.VariantType.String,
+                )
+            ]
+        if cell not in self._cells():
+            return [ua.Variant(f"refused: not equipped for the {cell} cell", ua.VariantType.String)]
+        if CELL_PROGRAMS.get(cell) != program:
+            return [
+                ua.Variant(
+                    f"refused: the {cell} cell's program is {CELL_PROGRAMS.get(cell)!r}, "
+                    f"not {program!r}",
+                    ua.VariantType.String,
                 )
             ]
         if self.detached or self.values.get("fault"):
@@ -247,14 +337,15 @@ class Station:
             ]
         if self.work and not self.work.done():
             return [ua.Variant("refused: busy", ua.VariantType.String)]
-        self.token = f"{part}#{step}#{attempt}"
+        self.token = f"{part}#{step}#{attempt}#{program}"
+        self.task += 1
         self.aborted = False
         await self._state("busy", busy=True, part_id=self.token)
-        await self._event("started part", self.token)
-        self.work = asyncio.create_task(self._run(part, self.token))
-        return [ua.Variant("accepted", ua.VariantType.String)]
+        await self._event("started part", {"token": self.token, "task": self.task, "cell": cell})
+        self.work = asyncio.create_task(self._run(cell, part, self.token))
+        return [ua.Variant(f"accepted task {self.task}", ua.VariantType.String)]
 
-    async def _run(self, part: int, token: str) -> None:
+    async def _run(self, cell: str, part: int, token: str) -> None:
         t0 = time.monotonic()
         try:
             if self.spec.work_mode == "simulated":
@@ -264,9 +355,7 @@ class Station:
                 result = {"simulated": True}
             else:  # in a worker process: the cell's numerics must not starve the server
                 loop = asyncio.get_running_loop()
-                result = await loop.run_in_executor(
-                    self._pool(), self.cell_work, self.spec.cell, part
-                )
+                result = await loop.run_in_executor(self._pool(), self.cell_work, cell, part)
             while time.monotonic() < self.stalled_until:
                 await asyncio.sleep(0.02)
         except asyncio.CancelledError:
@@ -332,5 +421,11 @@ async def serve_stations(
 ) -> None:
     """Serve these stations of the plant; each runs ``work(cell, part)`` on its parts."""
     quiet_asyncua()
+    if not log.handlers:  # the station's own lines (refused clients) on its stderr
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter(f"%(asctime)s {','.join(names)}: %(message)s"))
+        log.addHandler(h)
+        log.setLevel(logging.INFO)
+        log.propagate = False
     stations = [Station(plant, plant.station(n), work) for n in names]
     await asyncio.gather(*(s.serve(seconds) for s in stations))

@@ -11,9 +11,14 @@
   ``Detach``, ``Execute``, ``Call``), ``takeover`` (the station's parts go back to the queue
   for a station that can run them), ``log``.
 * The batch: each part goes through the route's cells; a queued step goes to an idle station
-  that runs its cell. Each assignment is an attempt with its own token; only the completion
-  of the current attempt counts, so no part is done twice, and a part is requeued, never
-  dropped, when its station is lost.
+  of its cell, or, when none of the cell's own stations serves (all lost, stalled, faulted or
+  detached), to one equipped for it (``can_run``), which runs that cell's program. Each
+  assignment is an attempt with its own token (part, step, attempt, program); only the
+  completion of the current attempt with the assigned program counts, so no part is done
+  twice or by the wrong program, and a part is requeued, never dropped, when its station is
+  lost.
+* Events: each station's run has its own epoch; its events are stored by (station, epoch,
+  sequence number), so that a restarted station's events are kept and none twice.
 * The status database (:mod:`iiir.line.statusdb`) is written before anything is acted on; a
   supervisor restarted on it goes on with the batch, reading the stations' event logs for
   what happened while it was away.
@@ -29,9 +34,10 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
 from asyncua import Client, ua
+from asyncua.client.ua_client import UaClientState
 from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
-from iiir.line.plant import STANDARD_VARIABLES, Plant, StationSpec, ensure_secrets
+from iiir.line.plant import CELL_PROGRAMS, STANDARD_VARIABLES, Plant, StationSpec, ensure_secrets
 from iiir.line.rules import compile_condition, evaluate
 from iiir.line.station import NAMESPACE, quiet_asyncua
 from iiir.line.statusdb import StatusDB
@@ -249,20 +255,28 @@ class Supervisor:
         except ValueError:
             self.db.event(station, "malformed value", {"event_log": str(log)[:200]})
             return
-        last = self.db.last_station_seq(station)
+        last: dict[str | None, int] = {}
         for e in events:
-            if isinstance(e, dict) and isinstance(e.get("seq"), int) and e["seq"] > last:
+            if not (isinstance(e, dict) and isinstance(e.get("seq"), int)):
+                continue
+            epoch = e.get("epoch") if isinstance(e.get("epoch"), str) else None
+            if epoch not in last:
+                last[epoch] = self.db.last_station_seq(station, epoch)
+            if e["seq"] > last[epoch]:
                 self.db.event(
                     station,
                     f"station: {e.get('kind')}",
                     e.get("detail", ""),
                     seq=e["seq"],
                     when=float(e.get("t", time.time())),
+                    epoch=epoch,
                 )
+                last[epoch] = e["seq"]
 
     def _completion(self, station: str, token: str) -> None:
         try:
-            pid, step, attempt = (int(x) for x in token.split("#"))
+            p, s, a, program = token.split("#")
+            pid, step, attempt = int(p), int(s), int(a)
         except ValueError:
             self.db.event(station, "malformed value", {"done_token": token})
             return
@@ -270,9 +284,11 @@ class Supervisor:
         if part is None:
             self.db.event(station, "malformed value", {"done_token": token})
             return
-        if part["step"] == step and self.db.complete_step(pid, attempt):
+        if part["step"] == step and self.db.complete_step(pid, attempt, program):
             self.db.event(
-                station, "part step done", {"part": pid, "step": step, "attempt": attempt}
+                station,
+                "part step done",
+                {"part": pid, "step": step, "attempt": attempt, "program": program},
             )
         else:
             self.db.event(
@@ -282,6 +298,7 @@ class Supervisor:
                     "part": pid,
                     "step": step,
                     "attempt": attempt,
+                    "program": program,
                     "current": part["attempt"],
                     "state": part["state"],
                 },
@@ -366,7 +383,8 @@ class Supervisor:
         for p in self.db.parts("assigned"):
             if p["station"] != name:
                 continue
-            token = f"{p['id']}#{p['step']}#{p['attempt']}"
+            cell = p["route"][p["step"]]
+            token = f"{p['id']}#{p['step']}#{p['attempt']}#{CELL_PROGRAMS[cell]}"
             if link.values.get("done_token") == token:
                 self._completion(name, token)
             elif link.values.get("busy") and link.values.get("part_id") == token:
@@ -375,28 +393,58 @@ class Supervisor:
                 self.db.requeue(p["id"])
                 self.db.event(name, "requeued", {"part": p["id"], "token": token})
 
+    def _serving(self, link: _Link) -> bool:
+        """Whether a station serves its cell: connected, answering, neither faulted nor
+        detached (busy counts: its cell's steps wait for it)."""
+        return (
+            link.link == "up"
+            and not link.values.get("fault")
+            and link.values.get("state") in ("idle", "busy")
+        )
+
+    def _candidates(self, cell: str) -> list[str]:
+        """The stations a step of ``cell`` may go to, in order: the cell's own; only when
+        none of them serves, those equipped for it (``can_run``)."""
+        own = [n for n, k in self.links.items() if k.spec.cell == cell]
+        if any(self._serving(self.links[n]) for n in own):
+            return own
+        return [n for n, k in self.links.items() if k.spec.cell != cell and k.spec.can_run(cell)]
+
     async def _dispatch(self) -> None:
         while not self._stop.is_set():
             await asyncio.sleep(0.05)
-            queued = self.db.parts("queued")
-            busy = {p["station"] for p in self.db.parts("assigned")}
+            parts = self.db.parts()
+            queued = [p for p in parts if p["state"] == "queued"]
+            busy = {p["station"] for p in parts if p["state"] == "assigned"}
             for p in queued:
                 cell = p["route"][p["step"]]
-                for name, link in self.links.items():
+                for name in self._candidates(cell):
+                    link = self.links[name]
                     if (
                         name in busy
                         or link.link != "up"
-                        or not link.spec.can_run(cell)
                         or link.values.get("state") != "idle"
                         or link.values.get("fault")
                     ):
                         continue
                     attempt = p["attempt"] + 1
-                    self.db.assign(p["id"], name, attempt)
-                    job = json.dumps({"part": p["id"], "step": p["step"], "attempt": attempt})
+                    program = CELL_PROGRAMS[cell]
+                    self.db.assign(p["id"], name, attempt, cell, program)
+                    job = json.dumps(
+                        {
+                            "part": p["id"],
+                            "step": p["step"],
+                            "attempt": attempt,
+                            "cell": cell,
+                            "program": program,
+                        }
+                    )
                     result = await self._call(link, "Execute", "process", job)
                     self.db.action(
-                        name, "Execute(process)", f"part {p['id']} step {p['step']}", result
+                        name,
+                        "Execute(process)",
+                        f"part {p['id']} step {p['step']} ({cell}: {program})",
+                        result,
                     )
                     busy.add(name)  # no second try on this station in this pass
                     if "accepted" in result:
@@ -438,9 +486,9 @@ class Supervisor:
 
 
 def _alive(client: Client) -> bool:
-    """Whether the client's socket is still open (a killed station closes it at once)."""
-    proto = getattr(getattr(client, "uaclient", None), "protocol", None)
-    return proto is not None and not getattr(proto, "is_closed", True)
+    """Whether the client is still connected, by asyncua's public connection state (a killed
+    station closes its socket at once, and the state leaves ``CONNECTED``)."""
+    return client.state is UaClientState.CONNECTED
 
 
 def _jsonable(v):
