@@ -23,8 +23,13 @@ from iiir.cli.common import (
     warnings_source,
 )
 
+SYSTEMS = (inspection, registration, pick, signatures, line)
 
-def build_parser() -> argparse.ArgumentParser:
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command line's parser: every system's commands, or, for ``command``, only its
+    system's (a station or the supervisor then starts without the registration's, the
+    kinematics' and the twin's imports that other systems' option choices need)."""
     parser = Parser(
         prog="iiir",
         description="Inline inspection with an industrial robot: the paper's methods on a "
@@ -32,16 +37,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    for system in (inspection, registration, pick, signatures, line):
+    systems = [s for s in SYSTEMS if command in s.COMMANDS] or SYSTEMS
+    for system in systems:
         system.add_commands(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from iiir.registration.native import collect_warnings
+    from iiir.native import collect_warnings
 
-    parser = build_parser()
-    args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    argv = join_negative_values(list(sys.argv[1:] if argv is None else argv))
+    parser = build_parser(argv[0] if argv else None)
+    args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func
     pending.clear()
     try:

@@ -336,6 +336,23 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return code if result.commands_match or args.method or args.cell else max(code, EXIT_NOT_OK)
 
 
+#: The commands this module adds (the parser builds only these for one of them).
+COMMANDS = (
+    "calibrate",
+    "simulate-calibration",
+    "parts",
+    "scan",
+    "cell",
+    "commission",
+    "robots",
+    "ik",
+    "plan",
+    "inspect",
+    "handeye",
+    "replay",
+)
+
+
 def add_commands(sub) -> None:
     from iiir.inspect.calibration import METHODS as FIT_METHODS
     from iiir.inspect.plan import NORMALS

@@ -55,6 +55,10 @@ def _cmd_status(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: The commands this module adds (the parser builds only these for one of them).
+COMMANDS = ("station", "supervise", "status")
+
+
 def add_commands(sub) -> None:
     p = sub.add_parser(
         "station",

@@ -80,6 +80,10 @@ def _cmd_pick(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: The commands this module adds (the parser builds only these for one of them).
+COMMANDS = ("grid-calibrate", "pick")
+
+
 def add_commands(sub) -> None:
     from iiir.pick import kwon, planar
 

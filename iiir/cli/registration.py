@@ -77,6 +77,10 @@ def _cmd_register(args: argparse.Namespace) -> int:
     return EXIT_OK if result.status == "ok" else EXIT_NOT_OK
 
 
+#: The commands this module adds (the parser builds only these for one of them).
+COMMANDS = ("register",)
+
+
 def add_commands(sub) -> None:
     from iiir.registration import METHODS
 

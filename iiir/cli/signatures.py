@@ -61,6 +61,10 @@ def _cmd_signature_recognize(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: The commands this module adds (the parser builds only these for one of them).
+COMMANDS = ("signature",)
+
+
 def add_commands(sub) -> None:
     from iiir.signatures.model import RECOGNIZERS
 

@@ -23,10 +23,10 @@ One file a concern:
 Open3D types stay inside this package; results are numpy.
 """
 
+from iiir.native import quiet_open3d
 from iiir.registration.grade import rests_on_belt
 from iiir.registration.methods import METHODS, default_method, register
 from iiir.registration.model import CLOUD_EXTENSIONS, Model, load_model
-from iiir.registration.native import quiet_open3d
 from iiir.registration.pose import PoseErrors, carry_normal, carry_target, pose_errors
 from iiir.registration.result import STATUSES, RegistrationResult
 from iiir.registration.scan import Scan, read_scan, write_scan

@@ -32,10 +32,10 @@ from iiir.frames import (
     check_points,
     check_transform,
 )
+from iiir.native import quiet_open3d
 from iiir.registration import prepared
 from iiir.registration.grade import grade, support_under
 from iiir.registration.model import Model, scan_tree
-from iiir.registration.native import quiet_open3d
 from iiir.registration.problem import Problem, Proposal
 from iiir.registration.result import RegistrationResult
 from iiir.registration.scanstats import (

@@ -19,8 +19,8 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 
 from iiir.frames import check_points
+from iiir.native import quiet_open3d
 from iiir.parts.library import MESH_EXTENSIONS, Part, load_part, raycasting_scene, stable_poses
-from iiir.registration.native import quiet_open3d
 
 #: Point-cloud file types a model or a scan may come in.
 CLOUD_EXTENSIONS = (".pcd", ".xyz", ".xyzn", ".pts")

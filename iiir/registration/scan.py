@@ -15,7 +15,7 @@ import open3d as o3d
 
 from iiir.frames import check_points
 from iiir.io import atomic_path
-from iiir.registration.native import quiet_open3d
+from iiir.native import quiet_open3d
 
 SCAN_EXTENSIONS = (".ply", ".pcd", ".xyz", ".xyzn", ".pts")
 
