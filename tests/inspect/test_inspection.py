@@ -239,6 +239,10 @@ def test_same_seed_same_summary(plate):
     a = run_inspection(plate, seed=6, method="improved", max_images=4)
     b = run_inspection(plate, seed=6, method="improved", max_images=4)
     assert dumps_json(a.summary) == dumps_json(b.summary)
+    # another seed, another run (a summary that ignored its seed would pass the above)
+    c = run_inspection(plate, seed=7, method="improved", max_images=4)
+    assert c.summary["relative_speed_mm_s"] != a.summary["relative_speed_mm_s"]
+    assert c.summary["area_mm2"] != a.summary["area_mm2"]
 
 
 def test_a_saved_run_loads_back(plate, tmp_path):

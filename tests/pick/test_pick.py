@@ -128,6 +128,9 @@ def test_same_seed_same_rows():
     a = run_pick(20.0, 2, "paper", seed=4)
     b = run_pick(20.0, 2, "paper", seed=4)
     assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    # another seed, other trials (rows that ignored their seed would pass the above)
+    c = run_pick(20.0, 2, "paper", seed=5)
+    assert c[1]["xy_error_mm"] != a[1]["xy_error_mm"]
 
 
 # --------------------------------------------------------------------------- the boundary

@@ -275,7 +275,8 @@ def test_the_right_pose_of_a_near_symmetric_part_is_among_the_candidates(models,
     """A depth-camera scan of the notched block whose turned twin explains it nearly as well
     (FPFH + FGR lands on the twin). The right pose must be scored, whatever the search's
     contenders are: the method's own pose is refined beside them, not in place of one, and
-    the refined answer's twin is refined too. The twin never comes back ok."""
+    the refined answer's twin is refined too. The twin never comes back ok; the right pose
+    does."""
     part, model = load_part("notched_block"), _model(models, "notched_block")
     scan = depth_scan_part(part, seed=7919 * 2 + sum(map(ord, "notched_block")))
     sym = model_symmetries(model)
@@ -285,7 +286,9 @@ def test_the_right_pose_of_a_near_symmetric_part_is_among_the_candidates(models,
 
     res = register(model, scan.points_in_scanner, method, seed=seed)
     assert min(rotation_error(c.model2scanner) for c in res.candidates) < 2.0
-    assert res.status != "ok" or rotation_error(res.model2scanner) < 2.0, res.reason
+    # the scan tells the two apart (the twin's 2 log LR is 380 or more, against 20 needed):
+    # the right pose, ok
+    assert res.status == "ok" and rotation_error(res.model2scanner) < 2.0, res.reason
 
 
 @pytest.mark.parametrize(
@@ -297,10 +300,20 @@ def test_the_right_pose_of_a_near_symmetric_part_is_among_the_candidates(models,
     ],
 )
 def test_a_scan_of_the_wrong_part_is_never_ok(models, scanned, model, methods):
-    scan = scan_part(load_part(scanned), seed=8)
+    """Against the wrong model never ok; against its own model the same scan is ok and right
+    (the rule can say ok: a status that never did would pass the first half alone)."""
+    part = load_part(scanned)
+    scan = scan_part(part, seed=8)
     for method in methods:
         res = _register(_model(models, model), scan, method)
         assert res.status != "ok", (method, res.reason)
+        own = _register(_model(models, scanned), scan, method)
+        e = _errors(own, scan, _model(models, scanned), part)
+        assert own.status == "ok" and e.rotation_deg < 2.0 and e.translation_mm < 2.0, (
+            method,
+            own.reason,
+            e,
+        )
 
 
 @pytest.mark.parametrize("name", list_parts())
@@ -532,12 +545,19 @@ def test_twins_that_a_cut_short_scan_tells_apart_only_weakly_are_ambiguous_not_w
     panel = _model(models, "panel")
     ls, points = _cut_short(56, 38)
     sym = model_symmetries(panel)
+    found = 0
     for seed in range(12):
         res = register(panel, points, seed=seed)
         e = pose_errors(res.model2scanner, ls.truth, panel, ls.target, sym)
         right = e.rotation_deg < 10.0 and e.translation_mm < 10.0
         assert res.status != "ok" or right, (seed, e)
         assert res.status != "failed", (seed, res.reason)
+        found += any(
+            pose_errors(c.model2scanner, ls.truth, panel, ls.target, sym).rotation_deg < 10.0
+            for c in res.candidates
+        )
+    # and the right pose is among the candidates weighed, at 10 of the 12 seeds here
+    assert found >= 8, found
 
 
 @pytest.mark.parametrize("winding", ["inside out", "mixed"])

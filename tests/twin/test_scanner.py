@@ -43,12 +43,35 @@ def test_depth_noise_matches_the_model(box):
     assert abs(ratio - 1.0) < 4 / np.sqrt(2 * top.sum())
 
 
-def test_same_seed_same_scan_and_placement_is_honoured(box):
+def test_same_seed_same_scan(box):
     a = scan_part(box, seed=5)
     b = scan_part(box, seed=5)
     np.testing.assert_array_equal(a.points_in_scanner, b.points_in_scanner)
-    c = scan_part(box, seed=5, placement={"x_mm": 10.0, "y_mm": -20.0, "yaw_deg": 30.0})
-    assert c.placement["x_mm"] == 10.0 and c.placement["yaw_deg"] == 30.0
+    c = scan_part(box, seed=6)
+    assert c.points_in_scanner.shape != a.points_in_scanner.shape or not np.array_equal(
+        c.points_in_scanner, a.points_in_scanner
+    )
+
+
+@pytest.mark.parametrize("x, y, yaw", [(10.0, -20.0, 30.0), (-35.0, 15.0, -12.0)])
+def test_the_placement_is_where_the_scan_shows_the_part(box, x, y, yaw):
+    """The box's 100 x 60 mm top face (z = 40 mm), found in the scan's points carried into the
+    belt frame: its centre over the placed (x, y) within 1 mm (some 5,000 points of 2 mm
+    noise put the mean within a tenth of that), its long side turned by the yaw within 1 deg
+    (principal axes of the face's points; outliers along the rays trimmed)."""
+    from iiir.twin import scene
+
+    placement = {"x_mm": x, "y_mm": y, "yaw_deg": yaw, "stable_index": 0}
+    scan = scan_part(box, seed=5, placement=placement)
+    in_robot = apply_transform(scene.TRUE_SCANNER2ROBOT, scan.points_in_scanner)
+    in_belt = apply_transform(invert_transform(scene.belt2robot(0.0)), in_robot)
+    top = in_belt[np.abs(in_belt[:, 2] - 40.0) < 8.0, :2]
+    top = top[np.linalg.norm(top - np.median(top, axis=0), axis=1) < 70.0]
+    assert len(top) > 3000
+    np.testing.assert_allclose(top.mean(axis=0), [x, y], atol=1.0)
+    _, vectors = np.linalg.eigh(np.cov((top - top.mean(axis=0)).T))
+    long_side = np.degrees(np.arctan2(vectors[1, 1], vectors[0, 1]))
+    assert abs((long_side - yaw + 90.0) % 180.0 - 90.0) < 1.0
 
 
 def test_save_and_read_round_trip(tmp_path, box):
