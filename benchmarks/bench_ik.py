@@ -19,7 +19,9 @@ previous pose's solution (warm along the path, the same start for the first), wh
 installed (``pip install -e '.[bench]' -c constraints.txt``). Prints the median times,
 success rates and worst residuals and the time per pose; the last lines are
 ``speedup_<arm>: X`` per arm and ``speedup: X``, the smaller of the two (seeded baseline
-median over iiir median). Before them, per arm, the robot's own following window
+median over iiir median); each arm's line says what share of the poses each solver solved
+to the same tolerance (iiir's worst residual) and, where the shares differ, that the ratio
+is NOT over the same poses. Before them, per arm, the robot's own following window
 (``iiir.inspect.timing.robot_window``) with the closed form tracked through its branches against the
 numerical solver alone: ``window_speedup_<arm>``.
 
@@ -166,7 +168,29 @@ def measure(name: str, repeats: int) -> dict:
         print(line("rtb ik_LM (compiled):", np.median(t_rtb), rtb_out[1], rtb_out[0]))
     else:
         print("  rtb ik_LM (compiled):    not installed")
-    return {"seeded": med_s / med_i, "random": med_b / med_i}
+    pos, rot = pose_residuals(robot.fk(res.joints), flange)
+    tol = (float(pos[res.success].max()), float(rot[res.success].max()))
+
+    def solved(ok, q):
+        """The share of poses a solver solved to iiir's worst residual (mm, rad)."""
+        p, r = pose_residuals(robot.fk(q), flange)
+        return float(np.mean(ok & (p <= max(tol[0], 1e-6)) & (r <= max(tol[1], 1e-9))))
+
+    return {
+        "seeded": med_s / med_i,
+        "random": med_b / med_i,
+        "iiir_solved": float(res.success.mean()),
+        "seeded_solved": solved(ok_seed, q_seed),
+        "random_solved": solved(ok_base, q_base),
+    }
+
+
+def _same(r: dict, base: str) -> str:
+    """What the speedup line compares: the share of poses each side solved to the same
+    tolerance (iiir's worst residual), and whether they are the same."""
+    a, b = r["iiir_solved"], r[f"{base}_solved"]
+    same = "the same poses" if abs(a - b) < 1e-9 else "NOT the same poses"
+    return f"(solved to iiir's tolerance: iiir {a:.1%}, baseline {b:.1%}; {same})"
 
 
 def window(repeats: int) -> None:
@@ -205,9 +229,9 @@ def main() -> None:
     ratios = {name: measure(name, args.repeats) for name in STARTS}
     window(args.repeats)
     for name, r in ratios.items():
-        print(f"speedup_random_retries_{name}: {r['random']:.1f}")
+        print(f"speedup_random_retries_{name}: {r['random']:.1f} {_same(r, 'random')}")
     for name, r in ratios.items():
-        print(f"speedup_{name}: {r['seeded']:.1f}")
+        print(f"speedup_{name}: {r['seeded']:.1f} {_same(r, 'seeded')}")
     print(f"speedup: {min(r['seeded'] for r in ratios.values()):.1f}", flush=True)
     if "roboticstoolbox" in sys.modules:
         os._exit(0)  # its nanobind extension prints reference-leak reports at interpreter exit
