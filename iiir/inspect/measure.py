@@ -190,14 +190,14 @@ def _coverage(img, mask, x0, y0):
     # the signed distance of each pixel from the binary mask's edge (+ outside)
     full = np.zeros((r1 - r0, c1 - c0), np.uint8)
     my0, mx0 = y0 - r0, x0 - c0
-    ys, xs = np.nonzero(mask)
-    ys, xs = ys + my0, xs + mx0
-    keep = (ys >= 0) & (ys < full.shape[0]) & (xs >= 0) & (xs < full.shape[1])
-    full[ys[keep], xs[keep]] = 1
+    mh, mw = mask.shape
+    sr0, sc0 = max(-my0, 0), max(-mx0, 0)  # the part of the mask inside the region
+    sr1, sc1 = min(mh, full.shape[0] - my0), min(mw, full.shape[1] - mx0)
+    full[my0 + sr0 : my0 + sr1, mx0 + sc0 : mx0 + sc1] = mask[sr0:sr1, sc0:sc1] != 0
     signed = cv2.distanceTransform(1 - full, cv2.DIST_L2, 5) - cv2.distanceTransform(
         full, cv2.DIST_L2, 5
     )
-    vv, uu = np.mgrid[0 : roi.shape[0], 0 : roi.shape[1]]
+    vv, uu = np.ogrid[0 : roi.shape[0], 0 : roi.shape[1]]
     ang = np.arctan2(vv - (cv_ + my0), uu - (cu + mx0))
     sector = ((ang + np.pi) / (2 * np.pi) * LEVEL_SECTORS).astype(int) % LEVEL_SECTORS
     ring = (signed >= RING_PX[0]) & (signed <= RING_PX[1])
@@ -207,18 +207,21 @@ def _coverage(img, mask, x0, y0):
     plate = _sector_lines(roi, signed, ring, sector)
     mark = _sector_lines(roi, signed, band, sector)
     centres = (np.arange(LEVEL_SECTORS) + 0.5) / LEVEL_SECTORS * 2 * np.pi - np.pi
-    a = np.mod(ang - centres[0], 2 * np.pi) + centres[0]
+    # the levels only where the mark may cover (beyond its ring it covers nothing)
+    near = signed < RING_PX[0]
+    a = np.mod(ang[near] - centres[0], 2 * np.pi) + centres[0]
+    s_near = signed[near]
     ext = np.r_[centres, centres[0] + 2 * np.pi]
 
     def level(lines):
         c0_ = np.interp(a, ext, np.r_[lines[:, 0], lines[0, 0]])
         c1_ = np.interp(a, ext, np.r_[lines[:, 1], lines[0, 1]])
-        return c0_ + c1_ * signed
+        return c0_ + c1_ * s_near
 
     p_level, m_level = level(plate), level(mark)
-    near = signed < RING_PX[0]
     contrast = np.maximum(p_level - m_level, 1.0)
-    cov = np.where(near, (p_level - roi) / contrast, 0.0)
+    cov = np.zeros(roi.shape)
+    cov[near] = (p_level - roi[near]) / contrast
     return cov, c0, r0
 
 
@@ -247,28 +250,22 @@ def _face_homography(img: np.ndarray, face_size_mm) -> np.ndarray | None:
     """The homography from the printed face's plane (mm, centred) to the image, from the face's
     four edges located to a fraction of a pixel; None when the face is not wholly in view."""
     _, bright = cv2.threshold(img, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)
-    if n < 2:
+    # the face: the bright region of the largest outline (its outer contour alone, a tenth
+    # of the cost of labelling every component)
+    contours, _ = cv2.findContours(bright, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
         return None
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    x, y, bw, bh, _ = stats[k]
+    contour = max(contours, key=cv2.contourArea)
+    x, y, bw, bh = cv2.boundingRect(contour)
     h, w = img.shape
     if x <= 1 or y <= 1 or x + bw >= w - 1 or y + bh >= h - 1:
         return None  # the face reaches the border: not wholly in view
-    face = (labels == k).astype(np.uint8)
-    contours, _ = cv2.findContours(face, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    contour = max(contours, key=cv2.contourArea)
     quad = cv2.approxPolyDP(contour, 0.02 * cv2.arcLength(contour, True), True).reshape(-1, 2)
     if len(quad) != 4:
         return None
-    lines = []
-    f = img.astype(np.float32)
-    for i in range(4):
-        a, b = quad[i].astype(float), quad[(i + 1) % 4].astype(float)
-        line = _edge_line(f, a, b, face)
-        if line is None:
-            return None
-        lines.append(line)
+    lines = _edge_lines(img.astype(np.float32), quad.astype(float), contour)
+    if lines is None:
+        return None
     corners = np.array([_intersect(lines[i - 1], lines[i]) for i in range(4)])
     # the longer sides of the quadrilateral are the face's width
     side = np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1)
@@ -279,20 +276,24 @@ def _face_homography(img: np.ndarray, face_size_mm) -> np.ndarray | None:
     return cv2.getPerspectiveTransform(cad.astype(np.float32), corners.astype(np.float32))
 
 
-def _edge_line(img, a, b, face, samples: int = 48, reach: float = 9.0):
-    """A straight edge of the face between corners a and b, to a fraction of a pixel: along
-    its normal, each profile's crossing of the level halfway between the plate (inside) and
-    the belt (outside) next to it; a robust line fit through the crossings (OpenCV)."""
-    d = (b - a) / np.linalg.norm(b - a)
-    n = np.array([d[1], -d[0]])
-    mid = (a + b) / 2
-    probe = np.rint(mid + 3 * n).astype(int)
-    if 0 <= probe[1] < face.shape[0] and 0 <= probe[0] < face.shape[1] and face[probe[1], probe[0]]:
-        n = -n  # the normal points out of the face
+def _edge_lines(img, quad, outline, samples: int = 48, reach: float = 9.0):
+    """The face's four straight edges between the corners ``quad``, each to a fraction of a
+    pixel: along its normal, each profile's crossing of the level halfway between the plate
+    (inside) and the belt (outside) next to it; a robust line fit through the crossings
+    (OpenCV). All four edges' profiles in one remap; ``outline`` is the face's contour.
+    Returns [(point, direction)] * 4, or None where an edge shows too few crossings."""
+    a, b = quad, np.roll(quad, -1, axis=0)
+    d = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
+    n = np.column_stack([d[:, 1], -d[:, 0]])
+    for k in range(4):
+        probe = np.rint((a[k] + b[k]) / 2 + 3 * n[k])
+        if cv2.pointPolygonTest(outline, (float(probe[0]), float(probe[1])), False) > 0:
+            n[k] = -n[k]  # the normal points out of the face
     t = np.linspace(0.12, 0.88, samples)
     offs = np.arange(-reach, reach + 0.25, 0.25)
-    pts = a[None] + t[:, None] * (b - a)[None]
-    grid = pts[:, None, :] + offs[None, :, None] * n[None, None, :]
+    pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (4, samples, 2)
+    grid = pts[:, :, None, :] + offs[None, None, :, None] * n[:, None, None, :]
+    grid = grid.reshape(4 * samples, len(offs), 2)
     prof = cv2.remap(
         img, grid[..., 0].astype(np.float32), grid[..., 1].astype(np.float32), cv2.INTER_LINEAR
     )
@@ -302,17 +303,23 @@ def _edge_line(img, a, b, face, samples: int = 48, reach: float = 9.0):
     above = prof >= half[:, None]
     falling = above[:, :-1] & ~above[:, 1:]  # the last inside sample before the drop
     good = (falling.sum(axis=1) == 1) & (inner - outer >= 20)
-    if good.sum() < samples // 3:
-        return None
-    rows = np.flatnonzero(good)
-    j = np.argmax(falling[good], axis=1)
+    j = np.argmax(falling, axis=1)
+    rows = np.arange(len(prof))
     p0, p1 = prof[rows, j], prof[rows, j + 1]
-    frac = (p0 - half[rows]) / (p0 - p1)
-    crossings = pts[rows] + ((offs[j] + frac * 0.25)[:, None]) * n[None, :]
-    vx, vy, x0, y0 = cv2.fitLine(
-        np.array(crossings, np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01
-    ).ravel()
-    return np.array([x0, y0]), np.array([vx, vy])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = (p0 - half) / (p0 - p1)
+    along = (offs[j] + frac * 0.25).reshape(4, samples)
+    good = good.reshape(4, samples)
+    lines = []
+    for k in range(4):
+        if good[k].sum() < samples // 3:
+            return None
+        crossings = pts[k, good[k]] + along[k, good[k], None] * n[k][None, :]
+        vx, vy, x0, y0 = cv2.fitLine(
+            np.array(crossings, np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01
+        ).ravel()
+        lines.append((np.array([x0, y0]), np.array([vx, vy])))
+    return lines
 
 
 def _intersect(l1, l2) -> np.ndarray:
