@@ -206,6 +206,50 @@ class Lab:
     def _state(self, notebook: str):
         return self.driver.execute_script(_STATE, notebook)
 
+    def open(self, notebook: str, timeout: float = 120.0, shots: Path | None = None) -> Report:
+        """Open ``notebook`` (relative to the root) as it was saved, with its outputs, run
+        nothing, and report what a user sees (dialogs, error outputs, console errors, the
+        interactive views drawn); close it without saving."""
+        d = self.driver
+        rep = Report(notebook)
+        t0 = time.monotonic()
+        d.execute_script(
+            "window.jupyterapp.commands.execute('docmanager:open',"
+            " {path: arguments[0], factory: 'Notebook'})",
+            notebook,
+        )
+        while True:  # the notebook open with its cells, its kernel started
+            st = self._state(notebook)
+            if st and st["cells"] and st["kernel"] == "idle":
+                break
+            if time.monotonic() - t0 > timeout:
+                raise RuntimeError(f"{notebook}: the notebook did not open ({st})")
+            time.sleep(0.2)
+        time.sleep(2.0)  # outputs render, any dialog appears
+        self._report(notebook, rep, t0, shots)
+        d.execute_async_script(_CLOSE, notebook)
+        return rep
+
+    def _report(self, notebook: str, rep: Report, t0: float, shots: Path | None) -> None:
+        d = self.driver
+        st = self._state(notebook)
+        rep.cells, rep.executed, rep.errors = st["cells"], st["executed"], st["errors"]
+        rep.dialogs = max(rep.dialogs, self.dialogs())
+        rep.plotly = st["plotly"]
+        rep.console = [e["message"] for e in d.get_log("browser") if e["level"] == "SEVERE"]
+        rep.seconds = time.monotonic() - t0
+        if shots is not None:
+            shots.mkdir(parents=True, exist_ok=True)
+            rep.screenshot = shots / (Path(notebook).stem + ".png")
+            # show the first interactive view, where there is one, else the notebook's end
+            d.execute_script(
+                _FIND + "const p = w && w.node.querySelector('.js-plotly-plot');"
+                " if (p) p.scrollIntoView({block: 'center'});",
+                notebook,
+            )
+            time.sleep(0.8)
+            d.save_screenshot(str(rep.screenshot))
+
     def run(self, notebook: str, timeout: float = 600.0, shots: Path | None = None) -> Report:
         """Open ``notebook`` (relative to the root), run all its cells, report, close it.
 
@@ -239,22 +283,6 @@ class Lab:
                 break
             time.sleep(0.5)
         time.sleep(1.5)  # outputs render
-        st = self._state(notebook)
-        rep.cells, rep.executed, rep.errors = st["cells"], st["executed"], st["errors"]
-        rep.dialogs = max(rep.dialogs, self.dialogs())
-        rep.plotly = st["plotly"]
-        rep.console = [e["message"] for e in d.get_log("browser") if e["level"] == "SEVERE"]
-        rep.seconds = time.monotonic() - t0
-        if shots is not None:
-            shots.mkdir(parents=True, exist_ok=True)
-            rep.screenshot = shots / (Path(notebook).stem + ".png")
-            # show the first interactive view, where there is one, else the notebook's end
-            d.execute_script(
-                _FIND + "const p = w && w.node.querySelector('.js-plotly-plot');"
-                " if (p) p.scrollIntoView({block: 'center'});",
-                notebook,
-            )
-            time.sleep(0.8)
-            d.save_screenshot(str(rep.screenshot))
+        self._report(notebook, rep, t0, shots)
         d.execute_async_script(_CLOSE, notebook)
         return rep
