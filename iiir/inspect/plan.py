@@ -68,6 +68,7 @@ PlanStatus = Literal[
     "target_not_seen",
     "unreachable",
     "too_late",
+    "no_window",
 ]
 
 
@@ -246,7 +247,10 @@ def plan_inspection(
     poses = carried_poses(cam0, times, speed, d) if len(times) else np.zeros((0, 4, 4))
     approach = None
     status, reason = "ok", ""
-    if not rw.ok:
+    if box is not None and not box.ok:
+        # a plan with no window is not an inspection: no pose to follow
+        status, reason = "no_window", f"no time window in the working range: {box.reason}"
+    elif not rw.ok:
         status, reason = "unreachable", rw.reason
     else:
         home = (

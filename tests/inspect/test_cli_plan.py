@@ -116,3 +116,14 @@ def test_plan_model_without_spec_and_missing_files(setup, tmp_path, capsys):
     assert "part.json" in capsys.readouterr().err
     assert plan_cli("plate", tmp_path / "none.ply", cal) == 2
     assert plan_cli("plate", scan, tmp_path / "none.json") == 2
+
+
+def test_a_plan_with_no_window_is_no_inspection(setup, capsys):
+    """A working range the part never enters: no window, no poses, exit 1, and why."""
+    d, cal, scan, _ = setup
+    out = d / "no_window.json"
+    capsys.readouterr()
+    code = plan_cli("plate", scan, cal, "--x-range", "-5000,-4000", "--out", out)
+    plan = json.loads(out.read_text())
+    assert code == 1 and plan["status"] == "no_window"
+    assert "working range" in plan["reason"] and plan["t1"] is None and not plan["poses"]
