@@ -71,7 +71,8 @@ def test_a_model_prepared_in_another_process_registers_the_same_to_the_bit(
     """Without a file, with a file written by this run, and read back by a new model object
     (a new process's) whose preparation steps would all fail if called: the same statuses,
     poses and candidates, bit for bit, for the general method and the belt prior."""
-    alone = _both(_bracket(), scans)  # IIIR_CACHE_DIR is off in the tests
+    monkeypatch.setenv("IIIR_CACHE_DIR", "off")  # without any file
+    alone = _both(_bracket(), scans)
     monkeypatch.setenv("IIIR_CACHE_DIR", str(tmp_path))
     first = _both(_bracket(), scans)
     files = list(tmp_path.glob("*.pkl"))
