@@ -17,7 +17,9 @@ from iiir.twin import commission as tc
 
 @pytest.fixture(scope="module")
 def data():
-    return tc.commissioning_data(3)
+    """Seed 0's measurements: the bundled commissioned cell's (one commissioning serves both
+    the procedures' tests and the bundled file's)."""
+    return tc.commissioning_data(0)
 
 
 @pytest.fixture(scope="module")
@@ -205,11 +207,11 @@ def test_a_step_response_cut_short_is_refused(data, cell):
         ic.identify_delays(cut, cell.camera.intrinsics)
 
 
-def test_the_bundled_commissioned_cell_regenerates():
+def test_the_bundled_commissioned_cell_regenerates(cell):
     """The cell the twin's studies tell their methods is what `iiir commission --twin
     inspection --seed 0` measures."""
     bundled = json.loads(tc.COMMISSIONED_CELL.read_text())
-    fresh = json.loads(json.dumps(tc.commission_twin(0).to_dict(), default=lambda a: a.tolist()))
+    fresh = json.loads(json.dumps(cell.to_dict(), default=lambda a: a.tolist()))
 
     def close(a, b):
         if isinstance(a, dict):
