@@ -58,7 +58,7 @@ def test_the_grid_lands_on_one_place_twice_as_well_as_opencvs_best(result):
 
     grids, flanges = [], []
     for img, F in zip(data.images, data.flange2base, strict=True):
-        g = _independent_centres(img, dotgrid.measure_grid(img).reshape(-1, 2))
+        g = _independent_centres(img, dotgrid.find_grid(img).reshape(-1, 2))  # the order only
         if g is not None:
             grids.append(g)
             flanges.append(F)
