@@ -210,25 +210,29 @@ class Lab:
         """Open ``notebook`` (relative to the root) as it was saved, with its outputs, run
         nothing, and report what a user sees (dialogs, error outputs, console errors, the
         interactive views drawn); close it without saving."""
-        d = self.driver
-        rep = Report(notebook)
+        rep, t0 = Report(notebook), time.monotonic()
+        self._open(notebook, timeout)
+        time.sleep(2.0)  # outputs render, any dialog appears
+        self._report(notebook, rep, t0, shots)
+        self.driver.execute_async_script(_CLOSE, notebook)
+        return rep
+
+    def _open(self, notebook: str, timeout: float) -> None:
+        """Open ``notebook`` in the page already loaded; until its cells are there and its
+        kernel has started."""
         t0 = time.monotonic()
-        d.execute_script(
+        self.driver.execute_script(
             "window.jupyterapp.commands.execute('docmanager:open',"
             " {path: arguments[0], factory: 'Notebook'})",
             notebook,
         )
-        while True:  # the notebook open with its cells, its kernel started
+        while True:
             st = self._state(notebook)
             if st and st["cells"] and st["kernel"] == "idle":
-                break
+                return
             if time.monotonic() - t0 > timeout:
                 raise RuntimeError(f"{notebook}: the notebook did not open ({st})")
             time.sleep(0.2)
-        time.sleep(2.0)  # outputs render, any dialog appears
-        self._report(notebook, rep, t0, shots)
-        d.execute_async_script(_CLOSE, notebook)
-        return rep
 
     def _report(self, notebook: str, rep: Report, t0: float, shots: Path | None) -> None:
         d = self.driver
@@ -260,18 +264,7 @@ class Lab:
         d = self.driver
         rep = Report(notebook)
         t0 = time.monotonic()
-        d.execute_script(
-            "window.jupyterapp.commands.execute('docmanager:open',"
-            " {path: arguments[0], factory: 'Notebook'})",
-            notebook,
-        )
-        while True:  # the notebook open, its kernel started
-            st = self._state(notebook)
-            if st and st["kernel"] == "idle":
-                break
-            if time.monotonic() - t0 > 120:
-                raise RuntimeError(f"{notebook}: the kernel did not start ({st})")
-            time.sleep(0.2)
+        self._open(notebook, 120.0)
         time.sleep(1.0)  # let any start-up dialog appear
         rep.dialogs = self.dialogs()
         d.execute_script("window.jupyterapp.commands.execute('notebook:run-all-cells')")
